@@ -37,6 +37,7 @@ from realctl.cellrun import (
     settle,
     worker_spec,
 )
+from realctl.forkserver import ForkedProcess, ForkServer, ForkServerError
 from realctl.grid import Cell
 from realctl.worker import PROGRESS_PREFIX
 
@@ -161,6 +162,17 @@ class RunOptions:
     extra_env: dict[str, str] = field(default_factory=dict)
     backend: str = "local"  # "local" worker processes, or "ray" tasks on a cluster
     address: str | None = None  # Ray cluster address ("auto", "ray://host:10001", ...)
+    # How local workers start: "forkserver" forks each cell from one process that imported
+    # torch/mlflow/numba once (Linux); "spawn" starts a fresh interpreter per cell.
+    start_method: str = field(default_factory=lambda: default_start_method())
+
+
+START_METHODS = ("forkserver", "spawn")
+
+
+def default_start_method() -> str:
+    # fork() after importing torch is only reliable on Linux (macOS frameworks are not fork-safe).
+    return "forkserver" if sys.platform.startswith("linux") else "spawn"
 
 
 @dataclass
@@ -168,7 +180,7 @@ class Job:
     cell: Cell
     attempt: int
     run_id: str = ""
-    proc: subprocess.Popen | None = None
+    proc: subprocess.Popen | ForkedProcess | None = None
     lock: CellLock | None = None
     started: float = 0.0
     iteration: int = 0
@@ -210,6 +222,9 @@ class LocalRunner:
         self.locks = store.lock_dir(opts.tracking_uri)
         self._signal: str | None = None
         self._tmp = Path(tempfile.mkdtemp(prefix="realctl-"))
+        self._server: ForkServer | None = None
+        self._server_failed = False
+        self._envs: set[str] = set()
 
     # -- signals
     def _on_signal(self, signum: int, _frame: Any) -> None:
@@ -229,6 +244,15 @@ class LocalRunner:
 
     # -- main loop
     def run(self, cells: list[Cell]) -> Summary:
+        self._envs = {cell.env for cell in cells}
+        try:
+            return self._run(cells)
+        finally:
+            if self._server is not None:
+                self._server.close()
+                self._server = None
+
+    def _run(self, cells: list[Cell]) -> Summary:
         summary = Summary()
         queue: deque[Job] = deque(Job(cell, 1) for cell in cells)
         deferred: list[tuple[float, Job]] = []  # claimed by another runner: try again later
@@ -312,25 +336,56 @@ class LocalRunner:
 
     def _start(self, job: Job) -> None:
         cell, opts = job.cell, self.opts
+        server = self._fork_server()  # first: its start-up is not the cell's time
         job.run_id = create_cell_run(self.c, self.exp_id, cell, opts, job.attempt)
         spec = worker_spec(cell, opts, job.run_id) | {"parent_pid": os.getpid()}
         spec_path = self._tmp / f"{job.run_id}.json"
         spec_path.write_text(json.dumps(spec))
         job.stderr_path = self._tmp / f"{job.run_id}.stderr"
-        env = dict(os.environ, **WORKER_ENV, **opts.extra_env)
-        with open(job.stderr_path, "wb") as err:
-            job.proc = subprocess.Popen(
+        job.proc = None
+        if server is not None:
+            try:
+                job.proc = server.spawn(spec, job.stderr_path)
+            except ForkServerError as err:
+                self.events.note(f"{err}: {cell.name} starts with spawn")
+        if job.proc is None:
+            job.proc = self._spawn(spec_path, job.stderr_path)
+        job.started = time.time()
+        store.retry(lambda: self.c.set_tag(job.run_id, schema.TAG_PID, str(job.proc.pid)))
+        threading.Thread(target=self._read_progress, args=(job,), daemon=True).start()
+
+    def _worker_env(self) -> dict[str, str]:
+        return dict(os.environ, **WORKER_ENV, **self.opts.extra_env)
+
+    def _fork_server(self) -> ForkServer | None:
+        """The running fork server (started on first use, restarted if it died), or None for
+        spawn: by option, or after the server failed to start once (a note says why)."""
+        if self.opts.start_method != "forkserver" or self._server_failed:
+            return None
+        if self._server is not None and self._server.alive:
+            return self._server
+        if self._server is not None:
+            self.events.note("the fork server exited: starting a new one")
+            self._server.close()
+        try:
+            self._server = ForkServer(self._envs, self._worker_env(), self._tmp / "forkserver.log")
+        except ForkServerError as err:
+            self._server, self._server_failed = None, True
+            self.events.note(f"{err}; starting each worker with spawn instead")
+            return None
+        return self._server
+
+    def _spawn(self, spec_path: Path, stderr_path: Path) -> subprocess.Popen:
+        with open(stderr_path, "wb") as err:
+            return subprocess.Popen(
                 [sys.executable, "-m", "realctl.worker", str(spec_path)],
                 stdin=subprocess.DEVNULL,
                 stdout=subprocess.PIPE,
                 stderr=err,
-                env=env,
+                env=self._worker_env(),
                 start_new_session=True,  # own process group: one killpg ends it and its children
                 text=True,
             )
-        job.started = time.time()
-        store.retry(lambda: self.c.set_tag(job.run_id, schema.TAG_PID, str(job.proc.pid)))
-        threading.Thread(target=self._read_progress, args=(job,), daemon=True).start()
 
     @staticmethod
     def _read_progress(job: Job) -> None:
@@ -393,7 +448,7 @@ class LocalRunner:
         return list(running)
 
 
-def _killpg(proc: subprocess.Popen | None, sig: int) -> None:
+def _killpg(proc: subprocess.Popen | ForkedProcess | None, sig: int) -> None:
     if proc is None:
         return
     with contextlib.suppress(ProcessLookupError, PermissionError):

@@ -114,9 +114,8 @@ def run_spec(spec: dict[str, Any]) -> None:
     sink.close()
 
 
-def main(argv: list[str] | None = None) -> int:
-    argv = sys.argv[1:] if argv is None else argv
-    spec = json.loads(Path(argv[0]).read_text())
+def run_worker(spec: dict[str, Any]) -> int:
+    """Run one cell in this process (exec'd by the runner, or forked by `realctl.forkserver`)."""
     parent = int(spec.get("parent_pid", os.getppid()))
     _die_with_parent(parent)
     _watch_parent(parent)
@@ -125,6 +124,11 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the runner handles Ctrl-C for the group
     run_spec(spec)
     return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    return run_worker(json.loads(Path(argv[0]).read_text()))
 
 
 if __name__ == "__main__":

@@ -43,12 +43,19 @@ def run(
             help="Ray cluster: auto, HEAD:PORT, or local (a private instance); --backend ray."
         ),
     ] = None,
+    start_method: Annotated[
+        str | None,
+        typer.Option(
+            help="forkserver: fork each worker from one process that imported torch/mlflow "
+            "once (default on Linux); spawn: a fresh interpreter per cell."
+        ),
+    ] = None,
 ) -> None:
     """Run a grid (env x eps x seed, plus baselines); finished cells are skipped."""
     from realctl.api import grid_status, run_grid
     from realctl.progress import make_display
     from realctl.ray_runner import RayBackendError, check_ray_options  # ray itself: lazily
-    from realctl.runner import RunOptions
+    from realctl.runner import START_METHODS, RunOptions, default_start_method
     from realctl.store import StoreError
 
     profile = profile or "paper"
@@ -78,6 +85,12 @@ def run(
             raise GridError("", "--backend", f"must be local or ray, got {backend!r}")
         if address is not None and backend != "ray":
             raise GridError("", "--address", "is only used with --backend ray")
+        if start_method is not None and start_method not in START_METHODS:
+            raise GridError(
+                "", "--start-method", f"must be forkserver or spawn, got {start_method!r}"
+            )
+        if start_method is not None and backend != "local":
+            raise GridError("", "--start-method", "is only used with --backend local")
     except GridError as err:
         raise fail(str(err)) from None
     uri = resolve_tracking_uri(tracking_uri)
@@ -113,6 +126,7 @@ def run(
         fail_fast=fail_fast,
         backend=backend,
         address=address,
+        start_method=start_method or default_start_method(),
     )
     with make_display(f"{grid}/{profile}", n_jobs) as display:
         try:

@@ -1,0 +1,153 @@
+"""The fork server: forked cells behave like exec'd ones, and its death loses nothing."""
+
+from __future__ import annotations
+
+import os
+import signal
+import time
+from pathlib import Path
+
+import pytest
+from mlflow.tracking import MlflowClient
+from typer.testing import CliRunner
+
+from realctl import runner as realctl_runner
+from realctl import schema, store
+from realctl.cli.main import app
+from realctl.forkserver import ForkServer, ForkServerError
+from tests.realctl.probe_grid import realctl, runs, statuses, uri_for, write_probe
+
+cli = CliRunner()
+pytestmark = pytest.mark.skipif(
+    not os.path.isdir("/proc/self"), reason="the fork server and these checks are Linux-only"
+)
+
+
+def _children(pid: int) -> list[int]:
+    out = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                stat = (entry / "stat").read_text()
+            except OSError:
+                continue
+            if int(stat.rsplit(")", 1)[1].split()[1]) == pid:
+                out.append(int(entry.name))
+    return out
+
+
+def _cmdline(pid: int) -> str:
+    try:
+        return (Path("/proc") / str(pid) / "cmdline").read_bytes().replace(b"\0", b" ").decode()
+    except OSError:
+        return ""
+
+
+def _fork_server_of(runner_pid: int) -> list[int]:
+    return [p for p in _children(runner_pid) if "realctl.forkserver" in _cmdline(p)]
+
+
+def _wait_for(pred, timeout=60.0):
+    end = time.time() + timeout
+    while time.time() < end:
+        value = pred()
+        if value:
+            return value
+        time.sleep(0.1)
+    raise AssertionError("condition not met in time")
+
+
+def _histories(uri: str) -> dict:
+    c = MlflowClient(uri)
+    out = {}
+    for exp in c.search_experiments():
+        for r in c.search_runs([exp.experiment_id]):
+            for key in r.data.metrics:
+                hist = c.get_metric_history(r.info.run_id, key)
+                out[(r.info.run_name, key)] = sorted((m.step, m.value) for m in hist)
+    return out
+
+
+def test_forked_cell_logs_exactly_what_a_spawned_one_does(tmp_path):
+    # A real FrozenLake cell (smoke profile) both ways: every metric point must be identical,
+    # so nothing the server imported or warmed up reaches a cell's results.
+    hists = []
+    for method in ("forkserver", "spawn"):
+        uri = f"sqlite:///{tmp_path / method / 'mlflow.db'}"
+        res = cli.invoke(
+            app,
+            ["run", "--grid", "frozenlake", "--profile", "smoke", "--seeds", "0-1", "--eps", "0"]
+            + ["--start-method", method, "--jobs", "2", "--tracking-uri", uri],
+            catch_exceptions=False,
+        )
+        assert res.exit_code == 0, res.output
+        hists.append(_histories(uri))
+    assert len(hists[0]) > 10 and hists[0] == hists[1]
+
+
+def test_fork_server_reports_exit_codes_and_stderr(tmp_path):
+    server = ForkServer(["probe"], dict(os.environ, OMP_NUM_THREADS="1"), tmp_path / "log")
+    try:
+        # A spec the worker cannot build: an exception, exit code 1, the traceback on stderr.
+        bad = server.spawn({"env": "nope", "seed": 0, "config": {}}, tmp_path / "bad.err")
+        assert bad.wait(timeout=30) == 1
+        assert "KeyError" in (tmp_path / "bad.err").read_text()
+        assert bad.stdout is not None and bad.stdout.read() == ""  # EOF: the pipe closed
+        # A signal shows as a negative code, as subprocess.Popen reports it.
+        spec = {"env": "probe", "seed": 0, "config": {"iterations": 1000, "seconds_per_iter": 1}}
+        spec |= {"tracking_uri": uri_for(tmp_path), "run_id": "none"}
+        slow = server.spawn(spec, tmp_path / "slow.err")
+        assert slow.poll() is None and os.getpgid(slow.pid) == slow.pid  # its own group
+        os.killpg(slow.pid, signal.SIGKILL)
+        assert slow.wait(timeout=30) == -signal.SIGKILL
+    finally:
+        server.close()
+    assert server.proc.returncode is not None
+    with pytest.raises(ForkServerError):
+        server.spawn({"env": "probe"}, tmp_path / "late.err")
+
+
+def test_killed_fork_server_fails_its_cells_and_the_grid_goes_on(tmp_path):
+    write_probe(tmp_path, iterations=30, seconds=0.2)
+    proc = realctl(["run", "--grid", "probe", "--jobs", "2", "--retries", "1"], tmp_path)
+    (server,) = _wait_for(lambda: _fork_server_of(proc.pid))
+    _wait_for(lambda: len([r for r in runs(tmp_path) if r.info.status == "RUNNING"]) == 2)
+    workers = _wait_for(lambda: (kids := _children(server)) and len(kids) == 2 and kids)
+    os.kill(server, signal.SIGKILL)
+    out, err = proc.communicate(timeout=240)
+    assert proc.returncode == 0, err
+    assert "the fork server exited: starting a new one" in out + err
+    for pid in workers:
+        assert not store.pid_alive(pid)  # they died with the server (PR_SET_PDEATHSIG)
+    st = statuses(tmp_path)
+    assert len(st) == 6 and all(v[-1] == "FINISHED" for v in st.values())
+    failed = [r for r in runs(tmp_path) if r.info.status == "FAILED"]
+    assert len(failed) == 2
+    assert all("SIGKILL" in r.data.tags[schema.TAG_FAILURE] for r in failed)
+
+
+def test_sigkill_of_runner_takes_the_fork_server_and_cells(tmp_path):
+    write_probe(tmp_path, iterations=50, seconds=0.2)
+    proc = realctl(["run", "--grid", "probe", "--jobs", "2"], tmp_path)
+    (server,) = _wait_for(lambda: _fork_server_of(proc.pid))
+    workers = _wait_for(lambda: (kids := _children(server)) and len(kids) == 2 and kids)
+    proc.kill()
+    proc.wait()
+    _wait_for(lambda: not any(store.pid_alive(p) for p in [server, *workers]), timeout=10)
+
+
+def test_runner_falls_back_to_spawn_when_the_server_cannot_start(tmp_path, monkeypatch):
+    def broken(*_args, **_kw):
+        raise ForkServerError("the fork server did not start: test")
+
+    monkeypatch.setattr(realctl_runner, "ForkServer", broken)
+    write_probe(tmp_path, iterations=2, seconds=0.0)
+    res = cli.invoke(
+        app,
+        ["run", "--grid", "probe", "--config", str(tmp_path / "experiments.toml")]
+        + ["--tracking-uri", uri_for(tmp_path)],
+        catch_exceptions=False,
+    )
+    assert res.exit_code == 0, res.output
+    assert "starting each worker with spawn instead" in res.output
+    assert "6 finished" in res.output
