@@ -16,7 +16,7 @@ dozen microseconds:
 
 The per-(epoch, member) shuffles and the batch counts are one compiled pass (numba) driven by
 uniforms from the passed torch generator. A fit at the paper's size (1000 samples, 100 epochs,
-4 minibatches) takes ~40 ms on one core.
+4 minibatches) takes ~35 ms on one core; its buffers are reused across fits of one size.
 """
 
 from __future__ import annotations
@@ -37,20 +37,20 @@ def _batch_counts(
     sa: np.ndarray,
     s_next: np.ndarray,
     batch_size: int,
-    n_sa_rows: int,
-    n_states: int,
-) -> tuple[np.ndarray, np.ndarray]:
+    counts: np.ndarray,
+    n_sa: np.ndarray,
+) -> None:
     """Shuffle the data for every (epoch, member) and count each minibatch's transitions.
 
     u (epochs, E, n) uniforms drive one Fisher-Yates shuffle per (epoch, member); minibatch b is
     positions [b * batch_size, (b + 1) * batch_size) of that order. sa (n,) = s * A + a and
-    s_next (n,) are the data. Returns counts (epochs, n_batches, E, S*A, S) float32, each batch's
-    (s, a, s') counts divided by the batch size, and their sums over s', (..., S*A, 1).
+    s_next (n,) are the data. Fills counts (epochs, n_batches, E, S*A, S) float32 with each
+    batch's (s, a, s') counts divided by the batch size, and n_sa (..., S*A, 1) with their sums
+    over s'. Both are overwritten (the caller reuses them across fits: no page faults).
     """
     epochs, e, n = u.shape
-    n_batches = (n + batch_size - 1) // batch_size
-    counts = np.zeros((epochs, n_batches, e, n_sa_rows, n_states), dtype=np.float32)
-    n_sa = np.zeros((epochs, n_batches, e, n_sa_rows, 1), dtype=np.float32)
+    counts[:] = 0.0
+    n_sa[:] = 0.0
     perm = np.empty(n, dtype=np.int64)
     for ep in range(epochs):
         for m in range(e):
@@ -68,7 +68,6 @@ def _batch_counts(
                 w = np.float32(1.0 / size)
                 counts[ep, b, m, sa[k], s_next[k]] += w
                 n_sa[ep, b, m, sa[k], 0] += w
-    return counts, n_sa
 
 
 class CategoricalEnsemble:
@@ -123,6 +122,26 @@ class CategoricalEnsemble:
         self._x_t = self._x.transpose(1, 2)
         # Transposed views of the weights: they follow the in-place updates of the flat buffer.
         self._w_t = [lin.weight.transpose(1, 2) for lin in self._linears]
+        self._fit_key: tuple[int, int, int] | None = None
+
+    def _fit_buffers(self, epochs: int, n: int, batch_size: int) -> None:
+        """(Re)allocate the fit's uniforms and batch counts for this size, with one view per
+        step: a fit at a size seen before allocates nothing and indexes nothing."""
+        if self._fit_key == (epochs, n, batch_size):
+            return
+        e, n_sa = self.n_members, self.n_states * self.n_actions
+        n_batches = -(-n // batch_size)
+        self._u = torch.empty(epochs, e, n, dtype=torch.float64)
+        self._counts = torch.empty(epochs, n_batches, e, n_sa, self.n_states)
+        self._n_sa = torch.empty(epochs, n_batches, e, n_sa, 1)
+        self._batches = list(
+            zip(
+                self._counts.flatten(0, 1).unbind(0),
+                self._n_sa.flatten(0, 1).unbind(0),
+                strict=True,
+            )
+        )
+        self._fit_key = (epochs, n, batch_size)
 
     def encode(self, s: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
         """s (B,) long, a (B,) long -> (B, S + A) float32 one-hot(s) ++ one-hot(a)."""
@@ -184,23 +203,16 @@ class CategoricalEnsemble:
         smaller); one Adam step per minibatch on each member's mean CE. The returned value is the
         CE of the fitted models on the whole data, averaged over members.
         """
-        e = self.n_members
         sa = self._sa(s, a).numpy()
+        self._fit_buffers(epochs, len(sa), batch_size)
         # Uniforms for one shuffle per (epoch, member), from the torch generator.
-        u = torch.rand(epochs, e, len(s), dtype=torch.float64, generator=self.generator).numpy()
-        counts_np, n_sa_np = _batch_counts(
-            u,
-            sa,
-            np.asarray(s_next, dtype=np.int64),
-            batch_size,
-            self.n_states * self.n_actions,
-            self.n_states,
+        torch.rand(self._u.shape, dtype=torch.float64, generator=self.generator, out=self._u)
+        s_next = np.asarray(s_next, dtype=np.int64)
+        _batch_counts(
+            self._u.numpy(), sa, s_next, batch_size, self._counts.numpy(), self._n_sa.numpy()
         )
-        counts, n_sa = torch.from_numpy(counts_np), torch.from_numpy(n_sa_np)
-        n_batches = counts.shape[1]
-        for epoch in range(epochs):
-            for b in range(n_batches):
-                self._step(counts[epoch, b], n_sa[epoch, b])
+        for counts, n_sa in self._batches:  # epoch-major, as drawn
+            self._step(counts, n_sa)
         return self.loss(s, a, s_next)
 
     @torch.no_grad()

@@ -103,3 +103,19 @@ def test_same_generator_same_models() -> None:
         m.fit(s, a, s_next, epochs=3, batch_size=256)
         runs.append(m.probs())
     np.testing.assert_array_equal(runs[0], runs[1])
+
+
+def test_reused_fit_buffers_hold_only_the_current_fits_batches() -> None:
+    # The fit keeps its count buffers between calls of the same size: a second fit must see
+    # none of the first fit's transitions, and each minibatch's counts must sum to 1 per member.
+    m = CategoricalEnsemble(16, 4, 3, 16, torch.Generator().manual_seed(0))
+    m.fit(np.zeros(300, int), np.zeros(300, int), np.zeros(300, int), epochs=4, batch_size=128)
+    s, a = np.full(300, 5), np.full(300, 2)
+    s_next = np.where(np.arange(300) % 2 == 0, 6, 9)
+    m.fit(s, a, s_next, epochs=4, batch_size=128)
+    counts = m._counts  # (epochs, n_batches, E, S*A, S)
+    assert counts.shape == (4, 3, 3, 64, 16)
+    np.testing.assert_allclose(counts.sum(dim=(-1, -2)).numpy(), 1.0, rtol=1e-6)
+    seen = counts.sum(dim=(0, 1, 2)).nonzero().tolist()
+    assert seen == [[5 * 4 + 2, 6], [5 * 4 + 2, 9]]
+    np.testing.assert_allclose(m._n_sa.sum(dim=(-1, -2)).numpy(), 1.0, rtol=1e-6)
