@@ -56,6 +56,7 @@ PHASE_NAMES = {
 TARGETS = {"model_fit": 0.70, "imagination": 20.0, "evaluation": 5.0}
 FL_CELL_TARGET_S = 20.0
 RSS_TARGET_MIB = 1024.0
+GRID_BOUND_TARGET = 1.3  # a paper grid's projected wall-clock / the sum of its phases' bounds
 WORKER_ENV = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "PYTHONUNBUFFERED": "1"}
 
 
@@ -93,14 +94,22 @@ def paper_cell(grid: str, profile: str = "paper"):
 
 
 def run_worker(
-    env: str, config: dict[str, Any], seed: int, tmp: Path, argv: list[str] | None = None
+    env: str,
+    config: dict[str, Any],
+    seed: int,
+    tmp: Path,
+    argv: list[str] | None = None,
+    method: str = "forkserver",
 ) -> dict[str, Any]:
-    """Run one cell through `python -m realctl.worker`, as the runner starts it.
+    """Run one cell as the runner starts it: forked from a fork server that has preloaded
+    this env's modules (`method="forkserver"`, the runner's default on Linux; the server's own
+    start is timed apart, it is paid once per `realctl run`) or `python -m realctl.worker`.
 
     Returns wall time, progress-line times, the child's peak resident memory (wait4's
     ru_maxrss), CPU time, and the MLflow client + run id to read its metrics back.
     """
     from realctl import store
+    from realctl.forkserver import ForkServer
 
     uri = f"sqlite:///{tmp}/mlflow.db"
     c = store.open_store(uri)
@@ -119,17 +128,25 @@ def run_worker(
     spec_path.write_text(json.dumps(spec))
     err_path = tmp / f"{run_id}.stderr"
     progress: list[tuple[float, int, int]] = []
-    t0 = time.perf_counter()
-    with open(err_path, "wb") as err:
-        proc = subprocess.Popen(
-            [*(argv or [sys.executable, "-m", "realctl.worker"]), str(spec_path)],
-            stdin=subprocess.DEVNULL,
-            stdout=subprocess.PIPE,
-            stderr=err,
-            env=dict(os.environ, **WORKER_ENV),
-            cwd=ROOT,
-            text=True,
-        )
+    server, preload_s = None, None
+    if method == "forkserver":
+        t0 = time.perf_counter()
+        server = ForkServer([env], dict(os.environ, **WORKER_ENV), tmp / f"{run_id}.server.log")
+        preload_s = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        proc = server.spawn(spec, err_path)
+    else:
+        t0 = time.perf_counter()
+        with open(err_path, "wb") as err:
+            proc = subprocess.Popen(
+                [*(argv or [sys.executable, "-m", "realctl.worker"]), str(spec_path)],
+                stdin=subprocess.DEVNULL,
+                stdout=subprocess.PIPE,
+                stderr=err,
+                env=dict(os.environ, **WORKER_ENV),
+                cwd=ROOT,
+                text=True,
+            )
 
     def read() -> None:
         assert proc.stdout is not None
@@ -140,17 +157,27 @@ def run_worker(
 
     reader = threading.Thread(target=read, daemon=True)
     reader.start()
-    _, status, ru = os.wait4(proc.pid, 0)
-    wall = time.perf_counter() - t0
-    proc.returncode = os.waitstatus_to_exitcode(status)
+    if server is not None:
+        proc.wait()
+        wall = time.perf_counter() - t0
+        usage = proc.rusage
+        rss_kib, cpu = usage["maxrss_kib"], usage["utime"] + usage["stime"]
+        server.close()
+    else:
+        _, status, ru = os.wait4(proc.pid, 0)
+        wall = time.perf_counter() - t0
+        proc.returncode = os.waitstatus_to_exitcode(status)
+        rss_kib, cpu = ru.ru_maxrss, ru.ru_utime + ru.ru_stime
     reader.join(timeout=5)
     c.set_terminated(run_id, "FINISHED" if proc.returncode == 0 else "FAILED")
     out = {
         "rc": proc.returncode,
+        "method": method,
+        "server_preload_s": preload_s,
         "wall_s": wall,
         "progress_s": [p[0] for p in progress],
-        "peak_rss_mib": ru.ru_maxrss / 1024.0,  # Linux: KiB
-        "cpu_s": ru.ru_utime + ru.ru_stime,
+        "peak_rss_mib": rss_kib / 1024.0,  # Linux: KiB
+        "cpu_s": cpu,
         "run_id": run_id,
         "_client": c,
     }
@@ -165,6 +192,8 @@ def worker_summary(w: dict[str, Any], iteration_s: float) -> dict[str, Any]:
     prog = w["progress_s"]
     first = prog[0] if prog else math.nan
     return {
+        "method": w["method"],
+        "server_preload_s": w["server_preload_s"],
         "wall_s": w["wall_s"],
         "cpu_s": w["cpu_s"],
         "peak_rss_mib": w["peak_rss_mib"],
@@ -308,8 +337,8 @@ def bench_continuous(env: str, tiny: bool, worker_tmp: Path | None) -> dict[str,
     # model fit vs the bare matmul loop (same shapes; bench/model_fit_bound.py's definition).
     # The fitter is timed in the state it has at iteration 3: after iteration 1's full fit on
     # the first samples_per_iter samples and iteration 2's on the full buffer (a fresh fitter
-    # hides the denormal slowdown, see README), once as is and once with
-    # torch.set_flush_denormal(True) (FTZ/DAZ), from copies of the same state.
+    # hides the denormal slowdown, see README), once as the worker runs it (denormals flushed,
+    # FTZ/DAZ, set for the whole bench) and once without flushing, from copies of one state.
     ep_b = 1 if tiny else 10
     n, b = obs.shape[0], cfg.model_batch
 
@@ -326,8 +355,8 @@ def bench_continuous(env: str, tiny: bool, worker_tmp: Path | None) -> dict[str,
     k1 = min(cfg.samples_per_iter, n)
     t_warm, _ = timed(lambda: fitter.fit(obs[:k1], act[:k1], nxt[:k1], rew[:k1]))
     t_warm2 = timed(lambda: fitter.fit(obs, act, nxt, rew))[0] if not tiny else math.nan
-    fitter_ftz = make_fitter(fitter)
-    fitter.epochs = fitter_ftz.epochs = ep_b
+    fitter_raw = make_fitter(fitter)
+    fitter.epochs = fitter_raw.epochs = ep_b
     steps = -(-n // b) * ep_b
     bare = naive.bare_fit_loop(
         cfg.n_members,
@@ -341,32 +370,32 @@ def bench_continuous(env: str, tiny: bool, worker_tmp: Path | None) -> dict[str,
     )
     bare(2)  # warm-up (Adam state, allocator)
 
-    def fit_ftz() -> None:
-        torch.set_flush_denormal(True)
+    def fit_raw() -> None:
+        torch.set_flush_denormal(False)
         try:
-            fitter_ftz.fit(obs, act, nxt, rew)
+            fitter_raw.fit(obs, act, nxt, rew)
         finally:
-            torch.set_flush_denormal(False)
+            torch.set_flush_denormal(True)
 
     med = interleave(
         {
             "fit": lambda: fitter.fit(obs, act, nxt, rew),
-            "fit_ftz": fit_ftz,
+            "fit_raw": fit_raw,
             "bare": lambda: bare(steps),
         },
         rounds=2 if tiny else 3,
     )
     frac = (n * ep_b / med["fit"]) / (steps * b / med["bare"])
-    frac_ftz = (n * ep_b / med["fit_ftz"]) / (steps * b / med["bare"])
+    frac_raw = (n * ep_b / med["fit_raw"]) / (steps * b / med["bare"])
     scale_ep = cfg.model_epochs / ep_b
     refs["model_fit"] = {
         "ours_s": med["fit"] * scale_ep,
-        "ours_ftz_s": med["fit_ftz"] * scale_ep,
+        "ours_no_flush_s": med["fit_raw"] * scale_ep,
         "ref_s": med["bare"] * scale_ep * (n / (-(-n // b) * b)),
         "ref": "bare batched-matmul loop: fwd+bwd+fused Adam, same shapes (the bound)",
         "kind": "fraction_of_bound",
         "ratio": frac,
-        "ratio_flush_denormal": frac_ftz,
+        "ratio_no_flush": frac_raw,
         "target": TARGETS["model_fit"],
         "ok": frac >= TARGETS["model_fit"],
         "iteration1_fit_s": t_warm,
@@ -374,8 +403,8 @@ def bench_continuous(env: str, tiny: bool, worker_tmp: Path | None) -> dict[str,
         "note": f"{ep_b} epochs x {n} samples timed in the fitter's iteration-3 state (after "
         f"{cfg.model_epochs}-epoch fits on {k1}, then {n} samples: {t_warm:.1f} s, "
         f"{t_warm2:.1f} s), scaled to {cfg.model_epochs} epochs; with "
-        f"torch.set_flush_denormal(True): {100 * frac_ftz:.0f}% of bound "
-        f"({med['fit_ftz'] * scale_ep:.2f} s)",
+        f"denormals not flushed (the worker flushes them): {100 * frac_raw:.0f}% of bound "
+        f"({med['fit_raw'] * scale_ep:.2f} s)",
     }
 
     # imagination vs one sample at a time, members in a Python loop
@@ -548,10 +577,14 @@ def bench_frozenlake(tiny: bool, worker_tmp: Path | None) -> dict[str, Any]:
         }
     }
     if worker_tmp is not None:
-        w = run_worker("frozenlake", json.loads(json.dumps(dataclasses.asdict(cfg))), 0, worker_tmp)
-        prog = w["progress_s"]
-        per_it = statistics.median(np.diff(prog)) if len(prog) > 2 else 0.0
-        out["worker"] = worker_summary(w, per_it)
+        # Both ways a worker can start; "worker" (what the runner does by default) feeds the
+        # projection, "worker_spawn" shows what the fork server saves.
+        spec_cfg = json.loads(json.dumps(dataclasses.asdict(cfg)))
+        for key, method in (("worker_spawn", "spawn"), ("worker", "forkserver")):
+            w = run_worker("frozenlake", spec_cfg, 0, worker_tmp, method=method)
+            prog = w["progress_s"]
+            per_it = statistics.median(np.diff(prog)) if len(prog) > 2 else 0.0
+            out[key] = worker_summary(w, per_it)
 
     facts = frozenlake_facts(cfg)
     true_probs = frozenlake_true_probs(cfg)
@@ -700,12 +733,15 @@ def projection(results: dict[str, Any], cells: int = 50, workers: int = 2) -> di
         ph = fl["cell"]["phases"]
         fit_bound = ph.get("model_fit", 0.0) * fl["refs"]["model_fit"]["ratio"]
         bound = cell - ph.get("model_fit", 0.0) + fit_bound
+        preload = w.get("server_preload_s") or 0.0  # the fork server's start, once a grid
         out["frozenlake"] = {
             "cell_s": cell + start,
             "cell_startup_s": start,
-            "grid_s": (cell + start) * cells / workers,
+            "server_preload_s": preload,
+            "grid_s": (cell + start) * cells / workers + preload,
             "bound_grid_s": bound * cells / workers,
-            "method": "in-process cell + worker start-up/exit, x 50 cells / 2 workers",
+            "method": "in-process cell + forked worker start-up/exit, x 50 cells / 2 workers, "
+            "+ the fork server's start once; bound: fit at its step bound, no start-up",
         }
     for env in ("cartpole", "pendulum"):
         e = envs.get(env)
@@ -715,24 +751,26 @@ def projection(results: dict[str, Any], cells: int = 50, workers: int = 2) -> di
         fit = e["refs"]["model_fit"]
         w = e.get("worker", {})
         start = w.get("startup_s", 0.0) + max(w.get("tail_s", 0.0), 0.0)
+        preload = w.get("server_preload_s") or 0.0
         iters = 100
         rest = it["total"] - it["model_fit"]  # every phase but the fit, as the worker ran it
         # The fit's time from the interleaved in-process rounds (median of 3, the fitter in its
         # iteration-3 state): the worker's single iteration is one sample of a noisy load.
         per_it = rest + fit["ours_s"]
-        per_it_ftz = rest + fit.get("ours_ftz_s", fit["ours_s"])
+        per_it_raw = rest + fit.get("ours_no_flush_s", fit["ours_s"])
         bound_it = rest + fit["ref_s"]
         out[env] = {
             "iteration_s": per_it,
             "iteration_worker_s": it["total"],
             "cell_s": start + iters * per_it,
-            "grid_s": (start + iters * per_it) * cells / workers,
-            "grid_worker_s": (start + iters * it["total"]) * cells / workers,
-            "grid_flush_denormal_s": (start + iters * per_it_ftz) * cells / workers,
+            "grid_s": (start + iters * per_it) * cells / workers + preload,
+            "grid_worker_s": (start + iters * it["total"]) * cells / workers + preload,
+            "grid_no_flush_s": (start + iters * per_it_raw) * cells / workers + preload,
             "bound_iteration_s": bound_it,
             "bound_grid_s": iters * bound_it * cells / workers,
             "method": "100 x (iteration-2 phases from the worker, model fit from the in-process "
-            "rounds) + worker start-up, x 50 cells / 2 workers; bound: fit at its matmul bound",
+            "rounds) + forked worker start-up, x 50 cells / 2 workers, + the fork server's start "
+            "once; bound: fit at its matmul bound, no start-up",
         }
     return out
 
@@ -837,23 +875,34 @@ def markdown(results: dict[str, Any]) -> str:
             "",
             "## Worker processes (`python -m realctl.worker`, as the runner starts them)",
             "",
-            "| cell | iterations run | wall (s) | CPU (s) | first progress (s) | start-up est. (s) "
-            "| after last progress (s) | peak RSS (MiB) | < 1 GiB |",
-            "|---|---:|---:|---:|---:|---:|---:|---:|:-:|",
+            "| cell | started by | iterations run | wall (s) | CPU (s) | first progress (s) "
+            "| start-up est. (s) | after last progress (s) | peak RSS (MiB) | < 1 GiB |",
+            "|---|---|---:|---:|---:|---:|---:|---:|---:|:-:|",
         ]
+        preloads = []
         for env, e in results["envs"].items():
-            w = e.get("worker")
-            if not w:
-                continue
-            lines.append(
-                f"| {env} | {w['iterations']} | {w['wall_s']:.1f} | {w['cpu_s']:.1f} | "
-                f"{w['first_progress_s']:.2f} | {w['startup_s']:.2f} | {w['tail_s']:.2f} | "
-                f"{w['peak_rss_mib']:.0f} | {'yes' if w['rss_ok'] else 'NO'} |"
-            )
+            for key in ("worker_spawn", "worker"):
+                w = e.get(key)
+                if not w:
+                    continue
+                how = w.get("method", "spawn")
+                if w.get("server_preload_s") is not None:
+                    preloads.append(f"{env} {w['server_preload_s']:.2f} s")
+                lines.append(
+                    f"| {env} | {how} | {w['iterations']} | {w['wall_s']:.1f} | "
+                    f"{w['cpu_s']:.1f} | {w['first_progress_s']:.2f} | {w['startup_s']:.2f} | "
+                    f"{w['tail_s']:.2f} | {w['peak_rss_mib']:.0f} | "
+                    f"{'yes' if w['rss_ok'] else 'NO'} |"
+                )
         lines += [
             "",
             "Start-up est. = first progress line minus the first iteration's own "
-            "work (FrozenLake: the median iteration; others: iteration 1's time/* sum).",
+            "work (FrozenLake: the median iteration; others: iteration 1's time/* sum). "
+            "forkserver: forked from `realctl.forkserver` (the runner's default on Linux), whose "
+            "own start (imports and warm-up, once per `realctl run`) is not in the row: "
+            + (", ".join(preloads) or "n/a")
+            + ". spawn: a fresh `python -m realctl.worker`. A forked worker's peak RSS counts the "
+            "server's pages it shares.",
         ]
     su = results.get("startup")
     if su:
@@ -874,21 +923,39 @@ def markdown(results: dict[str, Any]) -> str:
             "",
             "## Projection: paper grids (50 cells each) on 2 cores, 2 workers",
             "",
-            "| grid | per cell (s) | grid wall-clock | sum of phase bounds | method |",
-            "|---|---:|---:|---:|---|",
+            "| grid | per cell (s) | grid wall-clock | sum of phase bounds | x bound | "
+            "target | ok | method |",
+            "|---|---:|---:|---:|---:|---:|:-:|---|",
         ]
-        for env, p in pr.items():
+        rows = list(pr.items())
+        if len(rows) > 1:
+            rows.append(
+                (
+                    "**all grids**",
+                    {
+                        "cell_s": math.nan,
+                        "grid_s": sum(p["grid_s"] for p in pr.values()),
+                        "bound_grid_s": sum(p["bound_grid_s"] for p in pr.values()),
+                        "method": "sum of the rows above",
+                    },
+                )
+            )
+        for env, p in rows:
+            x = p["grid_s"] / p["bound_grid_s"]
+            cell = "" if math.isnan(p["cell_s"]) else f"{p['cell_s']:.0f}"
             lines.append(
-                f"| {env} | {p['cell_s']:.0f} | {p['grid_s'] / 60:.0f} min "
-                f"({p['grid_s'] / 3600:.1f} h) | {p['bound_grid_s'] / 60:.0f} min | {p['method']} |"
+                f"| {env} | {cell} | {p['grid_s'] / 60:.1f} min "
+                f"({p['grid_s'] / 3600:.2f} h) | {p['bound_grid_s'] / 60:.1f} min | {x:.2f}x | "
+                f"<= {GRID_BOUND_TARGET}x | {'yes' if x <= GRID_BOUND_TARGET else 'NO'} | "
+                f"{p['method']} |"
             )
         lines.append("")
         for env, p in pr.items():
             if "grid_worker_s" in p:
                 lines.append(
                     f"- {env}: with the worker's own iteration-2 fit instead: "
-                    f"{p['grid_worker_s'] / 3600:.1f} h; with torch.set_flush_denormal(True): "
-                    f"{p['grid_flush_denormal_s'] / 3600:.1f} h."
+                    f"{p['grid_worker_s'] / 3600:.1f} h; without flushing denormals: "
+                    f"{p['grid_no_flush_s'] / 3600:.1f} h."
                 )
         grid = ROOT / "bench" / "out" / "grid_frozenlake_paper.json"
         if grid.is_file():
@@ -918,6 +985,7 @@ def _clean(obj: Any) -> Any:
 
 def bench(envs: list[str], tiny: bool, worker: bool, out_dir: Path) -> dict[str, Any]:
     torch.set_num_threads(1)
+    torch.set_flush_denormal(True)  # as every worker runs (realctl/worker.py)
     t0 = time.perf_counter()
     results: dict[str, Any] = {
         "meta": {

@@ -20,8 +20,8 @@ Protocol, over an AF_UNIX SOCK_SEQPACKET pair (one JSON message per packet):
   server -> runner  {"op": "ready", "pid", "preload_s"}
   runner -> server  {"op": "spawn", "id", "spec"} with two fds attached: the cell's stdout and
                     stderr
-  server -> runner  {"op": "spawned", "id", "pid"}, later {"op": "exit", "pid", "status"}
-                    (the raw wait status)
+  server -> runner  {"op": "spawned", "id", "pid"}, later {"op": "exit", "pid", "status",
+                    "rusage"} (the raw wait status; wait4's peak RSS in KiB and CPU seconds)
 The server exits when the runner's end of the socket closes.
 """
 
@@ -186,12 +186,13 @@ def serve(sock_fd: int, parent_pid: int, envs: list[str]) -> None:
 def _reap(sock: socket.socket) -> None:
     while True:
         try:
-            pid, status = os.waitpid(-1, os.WNOHANG)
+            pid, status, ru = os.wait4(-1, os.WNOHANG)
         except ChildProcessError:
             return
         if pid == 0:
             return
-        _send(sock, {"op": "exit", "pid": pid, "status": status})
+        usage = {"maxrss_kib": ru.ru_maxrss, "utime": ru.ru_utime, "stime": ru.ru_stime}
+        _send(sock, {"op": "exit", "pid": pid, "status": status, "rusage": usage})
 
 
 # ----------------------------------------------------------------------------- runner side
@@ -205,6 +206,7 @@ class ForkedProcess:
         self.pid: int = 0
         self.returncode: int | None = None
         self.stdout: IO[str] | None = None
+        self.rusage: dict[str, float] = {}  # from wait4 once exited (empty if the server died)
         self._spawned = threading.Event()
         self._exited = threading.Event()
 
@@ -292,6 +294,7 @@ class ForkServer:
                 elif msg["op"] == "exit":
                     proc = self._by_pid.pop(msg["pid"], None)
                     if proc is not None:
+                        proc.rusage = msg.get("rusage", {})
                         proc._set_exit(os.waitstatus_to_exitcode(msg["status"]))
         # The server is gone; its children died with it (PR_SET_PDEATHSIG = SIGKILL).
         with self._lock:

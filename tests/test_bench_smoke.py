@@ -28,6 +28,7 @@ def test_bench_tiny_writes_json_and_markdown(tmp_path: Path) -> None:
         )
     finally:
         torch.set_num_threads(threads)
+        torch.set_flush_denormal(False)  # the bench flushes denormals, as workers do
     data = json.loads((tmp_path / "bench.json").read_text())
     assert {"meta", "envs"} <= set(data)
     assert {"loadavg_start", "loadavg_end", "bench_wall_s", "torch_threads"} <= set(data["meta"])
@@ -44,3 +45,21 @@ def test_bench_tiny_writes_json_and_markdown(tmp_path: Path) -> None:
     assert {"model_fit", "imagination", "evaluation"} == set(fl["refs"])
     md = (tmp_path / "bench.md").read_text()
     assert "| cartpole | model fit |" in md and "paper cell" in md
+
+
+@pytest.mark.slow  # two FrozenLake worker processes at the tiny size, one forked, one spawned
+def test_bench_tiny_times_forked_and_spawned_workers(tmp_path: Path) -> None:
+    threads = torch.get_num_threads()
+    try:
+        bench = _bench_module()
+        bench.bench(["frozenlake"], tiny=True, worker=True, out_dir=tmp_path)
+    finally:
+        torch.set_num_threads(threads)
+        torch.set_flush_denormal(False)
+    fl = json.loads((tmp_path / "bench.json").read_text())["envs"]["frozenlake"]
+    assert fl["worker"]["method"] == "forkserver" and fl["worker_spawn"]["method"] == "spawn"
+    for w in (fl["worker"], fl["worker_spawn"]):
+        assert w["iterations"] == 3 and w["wall_s"] > 0 and w["peak_rss_mib"] > 50
+    assert fl["worker"]["server_preload_s"] > 0
+    md = (tmp_path / "bench.md").read_text()
+    assert "| frozenlake | forkserver |" in md and "| frozenlake | spawn |" in md
