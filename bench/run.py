@@ -873,7 +873,7 @@ def markdown(results: dict[str, Any]) -> str:
     if any("worker" in e for e in results["envs"].values()):
         lines += [
             "",
-            "## Worker processes (`python -m realctl.worker`, as the runner starts them)",
+            "## Worker processes, as the runner starts them",
             "",
             "| cell | started by | iterations run | wall (s) | CPU (s) | first progress (s) "
             "| start-up est. (s) | after last progress (s) | peak RSS (MiB) | < 1 GiB |",
@@ -1058,6 +1058,17 @@ def grid_timing(grid: str, profile: str, jobs: int, out_dir: Path) -> dict[str, 
         c = MlflowClient(uri)
         exps = [e for e in c.search_experiments() if e.name != "Default"]
         runs = [r for e in exps for r in c.search_runs([e.experiment_id], max_results=5000)]
+        # The learning result too, so a speed change that moved the science shows here: the
+        # mean over seeds of each run's last ten eval/return points, per variant.
+        finals: dict[str, list[float]] = defaultdict(list)
+        for r in runs:
+            hist = sorted(c.get_metric_history(r.info.run_id, "eval/return"), key=lambda m: m.step)
+            if hist:
+                tags = r.data.tags
+                label = tags.get("realctl.variant", "?")
+                if label == "real":
+                    label += f" eps={tags.get('realctl.eps', '?')}"
+                finals[label].append(statistics.mean(m.value for m in hist[-10:]))
     durs = sorted((r.info.end_time - r.info.start_time) / 1000 for r in runs if r.info.end_time)
     status: dict[str, int] = defaultdict(int)
     for r in runs:
@@ -1078,6 +1089,7 @@ def grid_timing(grid: str, profile: str, jobs: int, out_dir: Path) -> dict[str, 
         if durs
         else {},
         "parallel_efficiency": sum(durs) / (wall * jobs) if durs else math.nan,
+        "final_return_last10": {k: statistics.mean(v) for k, v in sorted(finals.items())},
         "loadavg": {"start": la0, "end": la1},
         "stdout_tail": proc.stdout[-1500:],
         "stderr_tail": proc.stderr[-1500:],

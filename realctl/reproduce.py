@@ -36,24 +36,24 @@ FIG3_SAMPLES = 900  # thesis Fig. 3: after 900 samples
 FIG3_EPS = 0.0
 
 # Built-in per-iteration seconds at the paper's sizes on one core of this 2-core machine, from
-# CPU-time measurements of real.frozenlake (a paper cell: ~8 s, compiled Q-learning plus the
-# model fit) and real.continuous (a CartPole iteration: ~11 s, 9.9 s of it the 100-epoch fit).
+# `make bench` (2026-12-15): a FrozenLake paper cell ~5 s in the grid, 74% of it the model fit;
+# a CartPole / Pendulum iteration ~5.5 / 6.4 s, 85% of it the 100-epoch fit.
 # Rough on purpose: the first finished cells of a grid replace them.
 BUILTIN_SECONDS_PER_ITERATION: dict[str, dict[str, float]] = {
-    "frozenlake": {"real": 0.09, "mean": 0.08},
-    "cartpole": {"real": 11.0, "mean": 10.8},
-    "pendulum": {"real": 11.0, "mean": 10.8},
+    "frozenlake": {"real": 0.05, "mean": 0.045},
+    "cartpole": {"real": 5.5, "mean": 5.4},
+    "pendulum": {"real": 6.4, "mean": 6.3},
     "probe": {"real": 0.01, "mean": 0.01},
 }
-STARTUP_SECONDS = 5.0  # worker start: python, torch, mlflow imports, run creation
+STARTUP_SECONDS = 1.0  # a forked worker's start, run creation and close (spawn: ~5 s)
 
 
 def builtin_seconds(cell: Cell) -> float:
     """A rough duration for one cell from `BUILTIN_SECONDS_PER_ITERATION`, scaled to its config.
 
-    FrozenLake: iterations = total_samples / steps_per_iter; the per-iteration cost scales 80%
-    with imagined_episodes x max_episode_steps, 10% with model_epochs, 10% with eval_episodes.
-    CartPole/Pendulum: iterations; 70% with model_epochs x buffer_size (the fit), 30% with
+    FrozenLake: iterations = total_samples / steps_per_iter; the per-iteration cost scales 20%
+    with imagined_episodes x max_episode_steps, 75% with model_epochs, 5% with eval_episodes.
+    CartPole/Pendulum: iterations; 85% with model_epochs x buffer_size (the fit), 15% with
     imagined_steps. Relative to the paper's values of those fields.
     """
     per = BUILTIN_SECONDS_PER_ITERATION.get(cell.env, {"real": 1.0, "mean": 1.0})
@@ -62,13 +62,13 @@ def builtin_seconds(cell: Cell) -> float:
     if cell.env == "frozenlake":
         n = cfg.total_samples // cfg.steps_per_iter
         work = (
-            0.8 * (cfg.imagined_episodes * cfg.max_episode_steps) / (5000 * 100)
-            + 0.1 * cfg.model_epochs / 100
-            + 0.1 * cfg.eval_episodes / 300
+            0.2 * (cfg.imagined_episodes * cfg.max_episode_steps) / (5000 * 100)
+            + 0.75 * cfg.model_epochs / 100
+            + 0.05 * cfg.eval_episodes / 300
         )
     elif cell.env in ("cartpole", "pendulum"):
         n = cfg.iterations
-        work = 0.7 * (cfg.model_epochs * cfg.buffer_size) / (100 * 1500) + 0.3 * (
+        work = 0.85 * (cfg.model_epochs * cfg.buffer_size) / (100 * 1500) + 0.15 * (
             cfg.imagined_steps / 20_000
         )
     else:

@@ -1,13 +1,15 @@
-"""One cell in its own process: `python -m realctl.worker SPEC.json`.
+"""One cell in its own process: `python -m realctl.worker SPEC.json`, or forked.
 
-The runner creates the MLflow run, writes the spec and starts this module; the worker only
-trains and logs into that run. Progress goes to stdout as ``@progress <i> <n>`` lines. The
-runner, not the worker, decides the run's final status, after checking the stored points.
+The runner creates the MLflow run and starts the cell; the worker only trains and logs into that
+run. Progress goes to stdout as ``@progress <i> <n>`` lines. The runner, not the worker, decides
+the run's final status, after checking the stored points.
 
-Start-up cost (bench/run.py measures it): a worker spends ~6-8 s on one busy core before its
-first iteration (import torch ~2.4 s, import mlflow ~2.2 s, opening the sqlite store ~1.1 s,
-numba cache loads ~0.5 s) and ~1-2 s in interpreter teardown after its last one; a FrozenLake
-cell computes for ~8 s. Two things here cut that without changing what is stored:
+Two ways in, one body (`run_worker`): by default on Linux the runner forks each cell from
+`realctl.forkserver`, which imported torch, mlflow and numba once (a fresh interpreter spends
+~4 s on that before a FrozenLake cell's ~6 s of work); `--start-method spawn` execs this module
+per cell. Either way, what a cell stores depends only on its spec (tests check both agree).
+
+Start-up and exit costs cut here without changing what is stored:
 
 - the cyclic garbage collector is off while the heavy modules import (imports allocate millions
   of objects and trigger many useless collections), then `gc.freeze()` moves everything
