@@ -14,7 +14,9 @@ a test checks that a forked cell logs exactly what an exec'd one does.
 
 Fork safety: the server never starts a Python thread, and torch runs with one thread, so its
 intra-op pool is never created. The one native thread it has is jemalloc's background thread
-(pyarrow, imported by pandas via mlflow), which jemalloc's own atfork handlers make safe.
+(pyarrow, imported by pandas via mlflow), which jemalloc's own atfork handlers make safe. The
+server never touches CUDA (a CUDA context does not survive a fork): a `--device cuda` cell
+creates its own after the fork, so several forked workers can share one GPU.
 
 Protocol, over an AF_UNIX SOCK_SEQPACKET pair (one JSON message per packet):
   server -> runner  {"op": "ready", "pid", "preload_s"}
@@ -91,6 +93,9 @@ def preload(envs: Iterable[str]) -> None:
         run_frozenlake(tiny, MemorySink(), Rngs.from_seed(0))
     if envs & {"cartpole", "pendulum"}:
         import real.continuous  # noqa: F401
+    torch_mod = sys.modules.get("torch")
+    if torch_mod is not None and torch_mod.cuda.is_initialized():
+        raise ForkServerError("CUDA was initialised before forking; cells could not use it")
 
 
 def _send(sock: socket.socket, msg: dict[str, Any], fds: list[int] | None = None) -> None:
