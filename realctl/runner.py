@@ -16,6 +16,7 @@ import contextlib
 import fcntl
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -221,7 +222,7 @@ class LocalRunner:
         self.c, self.exp_id, self.opts, self.events = c, exp_id, opts, events
         self.locks = store.lock_dir(opts.tracking_uri)
         self._signal: str | None = None
-        self._tmp = Path(tempfile.mkdtemp(prefix="realctl-"))
+        self._tmp = Path(tempfile.gettempdir())  # run() makes its own folder under it
         self._server: ForkServer | None = None
         self._server_failed = False
         self._envs: set[str] = set()
@@ -245,12 +246,15 @@ class LocalRunner:
     # -- main loop
     def run(self, cells: list[Cell]) -> Summary:
         self._envs = {cell.env for cell in cells}
+        self._tmp = Path(tempfile.mkdtemp(prefix="realctl-"))
         try:
             return self._run(cells)
         finally:
             if self._server is not None:
                 self._server.close()
                 self._server = None
+            # Specs and stderr files: every tail worth keeping is in MLflow by now.
+            shutil.rmtree(self._tmp, ignore_errors=True)
 
     def _run(self, cells: list[Cell]) -> Summary:
         summary = Summary()

@@ -208,3 +208,15 @@ def test_same_seed_same_curve(tmp_path):
         curves.setdefault(r.info.run_name, []).append(h)
     assert curves["probe-real-eps0-s0"][0] == curves["probe-real-eps0-s0"][1]
     assert curves["probe-real-eps0-s0"][0] != curves["probe-real-eps0-s1"][0]
+
+
+def test_runner_leaves_no_temporary_files(tmp_path, monkeypatch):
+    import tempfile
+
+    scratch = tmp_path / "scratch"
+    scratch.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(scratch))
+    write_probe(tmp_path, iterations=2, seconds=0.0)
+    res = run_probe(tmp_path, "--jobs", "2")
+    assert res.exit_code == 0, res.output
+    assert not [p.name for p in scratch.iterdir() if p.name.startswith("realctl-")]
