@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 from realctl import schema, store
@@ -66,3 +67,14 @@ def statuses(tmp: Path, **kw) -> dict[str, list[str]]:
     for r in reversed(runs(tmp, **kw)):
         out.setdefault(r.info.run_name, []).append(r.info.status)
     return out
+
+
+def wait_for(pred, timeout=60.0, every=0.1):
+    """Poll `pred` until it returns something truthy (returned), or fail after `timeout` s."""
+    end = time.time() + timeout
+    while time.time() < end:
+        value = pred()
+        if value:
+            return value
+        time.sleep(every)
+    raise AssertionError("condition not met in time")

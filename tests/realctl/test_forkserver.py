@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import os
 import signal
-import time
 from pathlib import Path
 
 import pytest
@@ -15,7 +14,8 @@ from realctl import runner as realctl_runner
 from realctl import schema, store
 from realctl.cli.main import app
 from realctl.forkserver import ForkServer, ForkServerError
-from tests.realctl.probe_grid import realctl, runs, statuses, uri_for, write_probe
+from tests.realctl.fake_store import histories
+from tests.realctl.probe_grid import realctl, runs, statuses, uri_for, wait_for, write_probe
 
 cli = CliRunner()
 pytestmark = pytest.mark.skipif(
@@ -47,25 +47,15 @@ def _fork_server_of(runner_pid: int) -> list[int]:
     return [p for p in _children(runner_pid) if "realctl.forkserver" in _cmdline(p)]
 
 
-def _wait_for(pred, timeout=60.0):
-    end = time.time() + timeout
-    while time.time() < end:
-        value = pred()
-        if value:
-            return value
-        time.sleep(0.1)
-    raise AssertionError("condition not met in time")
-
-
 def _histories(uri: str) -> dict:
+    """{(run name, metric): {step: value}} of every run in the store."""
     c = MlflowClient(uri)
-    out = {}
-    for exp in c.search_experiments():
-        for r in c.search_runs([exp.experiment_id]):
-            for key in r.data.metrics:
-                hist = c.get_metric_history(r.info.run_id, key)
-                out[(r.info.run_name, key)] = sorted((m.step, m.value) for m in hist)
-    return out
+    names = {
+        r.info.run_id: r.info.run_name
+        for exp in c.search_experiments()
+        for r in c.search_runs([exp.experiment_id])
+    }
+    return {(names[rid], key): h for (rid, key), h in histories(uri, list(names)).items()}
 
 
 def test_forked_cell_logs_exactly_what_a_spawned_one_does(tmp_path):
@@ -110,9 +100,9 @@ def test_fork_server_reports_exit_codes_and_stderr(tmp_path):
 def test_killed_fork_server_fails_its_cells_and_the_grid_goes_on(tmp_path):
     write_probe(tmp_path, iterations=30, seconds=0.2)
     proc = realctl(["run", "--grid", "probe", "--jobs", "2", "--retries", "1"], tmp_path)
-    (server,) = _wait_for(lambda: _fork_server_of(proc.pid))
-    _wait_for(lambda: len([r for r in runs(tmp_path) if r.info.status == "RUNNING"]) == 2)
-    workers = _wait_for(lambda: (kids := _children(server)) and len(kids) == 2 and kids)
+    (server,) = wait_for(lambda: _fork_server_of(proc.pid))
+    wait_for(lambda: len([r for r in runs(tmp_path) if r.info.status == "RUNNING"]) == 2)
+    workers = wait_for(lambda: (kids := _children(server)) and len(kids) == 2 and kids)
     os.kill(server, signal.SIGKILL)
     out, err = proc.communicate(timeout=240)
     assert proc.returncode == 0, err
@@ -129,11 +119,11 @@ def test_killed_fork_server_fails_its_cells_and_the_grid_goes_on(tmp_path):
 def test_sigkill_of_runner_takes_the_fork_server_and_cells(tmp_path):
     write_probe(tmp_path, iterations=50, seconds=0.2)
     proc = realctl(["run", "--grid", "probe", "--jobs", "2"], tmp_path)
-    (server,) = _wait_for(lambda: _fork_server_of(proc.pid))
-    workers = _wait_for(lambda: (kids := _children(server)) and len(kids) == 2 and kids)
+    (server,) = wait_for(lambda: _fork_server_of(proc.pid))
+    workers = wait_for(lambda: (kids := _children(server)) and len(kids) == 2 and kids)
     proc.kill()
     proc.wait()
-    _wait_for(lambda: not any(store.pid_alive(p) for p in [server, *workers]), timeout=10)
+    wait_for(lambda: not any(store.pid_alive(p) for p in [server, *workers]), timeout=10)
 
 
 def test_runner_falls_back_to_spawn_when_the_server_cannot_start(tmp_path, monkeypatch):

@@ -11,7 +11,7 @@ from typer.testing import CliRunner
 
 from realctl import schema, store
 from realctl.cli.main import app
-from tests.realctl.probe_grid import realctl, runs, statuses, uri_for, write_probe
+from tests.realctl.probe_grid import realctl, runs, statuses, uri_for, wait_for, write_probe
 
 cli = CliRunner()
 
@@ -22,16 +22,6 @@ def invoke(tmp, *args):
 
 def run_probe(tmp, *extra):
     return invoke(tmp, "run", "--grid", "probe", "--config", str(tmp / "experiments.toml"), *extra)
-
-
-def wait_for(pred, timeout=60.0, every=0.1):
-    end = time.time() + timeout
-    while time.time() < end:
-        value = pred()
-        if value:
-            return value
-        time.sleep(every)
-    raise AssertionError("condition not met in time")
 
 
 def test_grid_runs_and_rerun_skips(tmp_path):
