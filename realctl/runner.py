@@ -150,6 +150,14 @@ def repair_stale(c, exp_id: str | None, uri: str) -> list[tuple[str, str]]:
 # ----------------------------------------------------------------------------- execution
 
 
+START_METHODS = ("forkserver", "spawn")
+
+
+def default_start_method() -> str:
+    # fork() after importing torch is only reliable on Linux (macOS frameworks are not fork-safe).
+    return "forkserver" if sys.platform.startswith("linux") else "spawn"
+
+
 @dataclass
 class RunOptions:
     tracking_uri: str
@@ -165,15 +173,7 @@ class RunOptions:
     address: str | None = None  # Ray cluster address ("auto", "ray://host:10001", ...)
     # How local workers start: "forkserver" forks each cell from one process that imported
     # torch/mlflow/numba once (Linux); "spawn" starts a fresh interpreter per cell.
-    start_method: str = field(default_factory=lambda: default_start_method())
-
-
-START_METHODS = ("forkserver", "spawn")
-
-
-def default_start_method() -> str:
-    # fork() after importing torch is only reliable on Linux (macOS frameworks are not fork-safe).
-    return "forkserver" if sys.platform.startswith("linux") else "spawn"
+    start_method: str = field(default_factory=default_start_method)
 
 
 @dataclass
@@ -343,8 +343,6 @@ class LocalRunner:
         server = self._fork_server()  # first: its start-up is not the cell's time
         job.run_id = create_cell_run(self.c, self.exp_id, cell, opts, job.attempt)
         spec = worker_spec(cell, opts, job.run_id) | {"parent_pid": os.getpid()}
-        spec_path = self._tmp / f"{job.run_id}.json"
-        spec_path.write_text(json.dumps(spec))
         job.stderr_path = self._tmp / f"{job.run_id}.stderr"
         job.proc = None
         if server is not None:
@@ -353,7 +351,7 @@ class LocalRunner:
             except ForkServerError as err:
                 self.events.note(f"{err}: {cell.name} starts with spawn")
         if job.proc is None:
-            job.proc = self._spawn(spec_path, job.stderr_path)
+            job.proc = self._spawn(spec, job.stderr_path)
         job.started = time.time()
         store.retry(lambda: self.c.set_tag(job.run_id, schema.TAG_PID, str(job.proc.pid)))
         threading.Thread(target=self._read_progress, args=(job,), daemon=True).start()
@@ -379,7 +377,10 @@ class LocalRunner:
             return None
         return self._server
 
-    def _spawn(self, spec_path: Path, stderr_path: Path) -> subprocess.Popen:
+    def _spawn(self, spec: dict[str, Any], stderr_path: Path) -> subprocess.Popen:
+        """A fresh `python -m realctl.worker SPEC.json` (spec written beside its stderr)."""
+        spec_path = stderr_path.with_suffix(".json")
+        spec_path.write_text(json.dumps(spec))
         with open(stderr_path, "wb") as err:
             return subprocess.Popen(
                 [sys.executable, "-m", "realctl.worker", str(spec_path)],

@@ -86,9 +86,8 @@ def run(
         if address is not None and backend != "ray":
             raise GridError("", "--address", "is only used with --backend ray")
         if start_method is not None and start_method not in START_METHODS:
-            raise GridError(
-                "", "--start-method", f"must be forkserver or spawn, got {start_method!r}"
-            )
+            choices = " or ".join(START_METHODS)
+            raise GridError("", "--start-method", f"must be {choices}, got {start_method!r}")
         if start_method is not None and backend != "local":
             raise GridError("", "--start-method", "is only used with --backend local")
     except GridError as err:

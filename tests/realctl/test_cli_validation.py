@@ -20,6 +20,8 @@ CASES = [
     (["--retries", "-2"], "--retries: must be >= 0"),
     (["--timeout", "0"], "--timeout: must be > 0"),
     (["--profile", "quik"], "unknown profile 'quik'"),
+    (["--start-method", "fork"], "--start-method: must be forkserver or spawn, got 'fork'"),
+    (["--start-method", "spawn", "--backend", "ray"], "--start-method: is only used with"),
 ]
 
 
