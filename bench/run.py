@@ -790,6 +790,13 @@ def fmt_target(r: dict[str, Any]) -> str:
     return f">= {r['target']:g}x"
 
 
+def _ref_cells(r: dict[str, Any] | None) -> list[str]:
+    """The reference, its time, our ratio, the target and ok columns of a phase row."""
+    if not r:
+        return ["", "", "", "", ""]
+    return [r["ref"], f"{r['ref_s']:.2f}", fmt_ratio(r), fmt_target(r), "yes" if r["ok"] else "NO"]
+
+
 def markdown(results: dict[str, Any]) -> str:
     m = results["meta"]
     lines = [
@@ -813,16 +820,7 @@ def markdown(results: dict[str, Any]) -> str:
         for p in PHASES:
             r = e["refs"].get(ref_of.get(p, ""), None)
             cells = [env, PHASE_NAMES[p], f"{it[p]:.3f}", f"{100 * it[p] / it['total']:.0f}%"]
-            if r:
-                cells += [
-                    r["ref"],
-                    f"{r['ref_s']:.2f}",
-                    fmt_ratio(r),
-                    fmt_target(r),
-                    "yes" if r["ok"] else "NO",
-                ]
-            else:
-                cells += ["", "", "", "", ""]
+            cells += _ref_cells(r)
             lines.append("| " + " | ".join(cells) + " |")
         lines.append(
             f"| {env} | **iteration** | **{it['total']:.2f}** | 100% | "
@@ -843,16 +841,7 @@ def markdown(results: dict[str, Any]) -> str:
             r = fl["refs"].get(ref_of.get(p, ""), None)
             share = f"{100 * t / c['total_s']:.0f}%"
             cells = ["frozenlake (whole cell)", names[p], f"{t:.3f}", share]
-            if r:
-                cells += [
-                    r["ref"],
-                    f"{r['ref_s']:.2f}",
-                    fmt_ratio(r),
-                    fmt_target(r),
-                    "yes" if r["ok"] else "NO",
-                ]
-            else:
-                cells += ["", "", "", "", ""]
+            cells += _ref_cells(r)
             lines.append("| " + " | ".join(cells) + " |")
         lines.append(
             f"| frozenlake | **paper cell ({c['iterations']} iterations)** | "
