@@ -41,6 +41,74 @@ CELL_FIELDS = ("variant", "eps")
 # Where a cell runs, not what it computes: left out of the cell hash, so a grid started on the
 # CPU is resumed, not restarted, with --device cuda (the value is still stored as a param).
 EXECUTION_FIELDS = ("device",)
+# Config fields as they were when CELL_SCHEMA 1 was set. A field added since is listed in
+# ADDED_FIELDS with the value that gives the behaviour from before it existed; a cell holding
+# that value hashes as if the field did not exist, so runs stored before it stay valid and a
+# grid spanning sessions resumes across the change. A field at any other value enters the hash.
+# (The neutral value is fixed here, not the dataclass default: changing a default changes hashes.)
+SCHEMA1_FIELDS: dict[str, frozenset[str]] = {
+    "frozenlake": frozenset(
+        [
+            "variant",
+            "eps",
+            "n_members",
+            "hidden",
+            "model_lr",
+            "model_epochs",
+            "model_batch",
+            "buffer_size",
+            "steps_per_iter",
+            "total_samples",
+            "imagined_episodes",
+            "max_episode_steps",
+            "delta",
+            "q_lr",
+            "gamma",
+            "explore_eps",
+            "eval_episodes",
+            "slip_success",
+            "map",
+            "snapshot_samples",
+        ]
+    ),
+    "continuous": frozenset(
+        [
+            "env",
+            "variant",
+            "eps",
+            "n_members",
+            "model_hidden",
+            "reward_hidden",
+            "model_lr",
+            "model_epochs",
+            "model_batch",
+            "buffer_size",
+            "samples_per_iter",
+            "iterations",
+            "imagined_steps",
+            "rollout_len",
+            "delta",
+            "policy_hidden",
+            "critic_hidden",
+            "policy_var",
+            "ppo_epochs",
+            "ppo_minibatch",
+            "ppo_clip",
+            "ppo_lr",
+            "gamma",
+            "gae_lambda",
+            "adversary_hidden",
+            "adversary_lr",
+            "adversary_epochs",
+            "eval_episodes",
+            "device",
+            "model_residual",
+            "imagine_parallel",
+            "log_timing",
+        ]
+    ),
+}
+ADDED_FIELDS: dict[str, dict[str, Any]] = {"frozenlake": {}, "continuous": {}}
 DEVICES = ("cpu", "cuda", "auto")
 
 
@@ -72,13 +140,7 @@ class Cell:
             "schema": CELL_SCHEMA,
             "env": self.env,
             "seed": self.seed,
-            "config": _jsonable(
-                {
-                    k: v
-                    for k, v in dataclasses.asdict(self.config).items()
-                    if k not in EXECUTION_FIELDS
-                }
-            ),
+            "config": _jsonable(hashed_fields(self.env, self.config)),
         }
         blob = json.dumps(payload, sort_keys=True).encode()
         return hashlib.sha256(blob).hexdigest()[:16]
@@ -94,6 +156,21 @@ class Cell:
             out[k] = json.dumps(v) if isinstance(v, (list, tuple)) else str(v)
         out["eps"] = "none" if self.eps is None else repr(float(self.eps))
         return out
+
+
+def _family(env: str) -> str:
+    return "frozenlake" if env == "frozenlake" else "continuous"
+
+
+def hashed_fields(env: str, config: Any) -> dict[str, Any]:
+    """The config fields that identify a cell: all but execution settings, and but fields added
+    after CELL_SCHEMA 1 that hold their neutral value (ADDED_FIELDS)."""
+    added = ADDED_FIELDS.get(_family(env), {})
+    return {
+        k: v
+        for k, v in dataclasses.asdict(config).items()
+        if k not in EXECUTION_FIELDS and not (k in added and v == added[k])
+    }
 
 
 @dataclass(frozen=True)

@@ -187,3 +187,43 @@ def test_device_is_a_param_not_part_of_the_cell():
     gpu = exps.cells("cartpole", "smoke", device="cuda")
     assert [c.key for c in cpu] == [c.key for c in gpu]  # resumes, not restarts
     assert gpu[0].config.device == "cuda" and gpu[0].params()["device"] == "cuda"
+
+
+# Hashes of paper cells as stored before any field was added after CELL_SCHEMA 1: a stored grid
+# (one that spans sessions) must keep resuming when a config gains a field at its neutral value.
+PINNED_KEYS = {
+    ("frozenlake", "frozenlake-real-eps0-s0"): "1fe22dac6e170ad9",
+    ("cartpole", "cartpole-real-eps0-s0"): "67206f29fe06a047",
+    ("pendulum", "pendulum-real-eps0-s0"): "b86ee0ddd80e490b",
+}
+
+
+def test_added_fields_at_their_neutral_value_keep_the_cell_hash():
+    import dataclasses
+
+    from realctl.grid import ADDED_FIELDS, SCHEMA1_FIELDS, _family
+
+    exps = load(ROOT / "experiments.toml")
+    for (grid, name), key in PINNED_KEYS.items():
+        cell = next(c for c in exps.cells(grid, "paper") if c.name == name)
+        fam = _family(cell.env)
+        names = {f.name for f in dataclasses.fields(cell.config)}
+        # Every field is either from schema 1 or registered with its neutral value.
+        assert names - SCHEMA1_FIELDS[fam] <= set(ADDED_FIELDS[fam]), grid
+        neutral = dataclasses.replace(
+            cell.config, **{k: v for k, v in ADDED_FIELDS[fam].items() if k in names}
+        )
+        assert dataclasses.replace(cell, config=neutral).key == key, grid
+
+
+def test_an_added_field_off_its_neutral_value_changes_the_hash(monkeypatch):
+    from realctl import grid as grid_mod
+
+    exps = load(ROOT / "experiments.toml")
+    cell = exps.cells("frozenlake", "paper")[0]
+    # Pretend `delta` were an added field. Off its neutral value it is hashed (as it always was);
+    # at its neutral value it drops out of the hash.
+    monkeypatch.setitem(grid_mod.ADDED_FIELDS, "frozenlake", {"delta": 1.0})
+    assert cell.key == PINNED_KEYS[("frozenlake", cell.name)]
+    monkeypatch.setitem(grid_mod.ADDED_FIELDS, "frozenlake", {"delta": 0.5})
+    assert cell.key != PINNED_KEYS[("frozenlake", cell.name)]
