@@ -32,12 +32,17 @@ def bare_fit_loop(
     batch: int,
     lr: float,
     generator: torch.Generator,
+    precision: str = "fp32",
 ):
     """The arithmetic bound of the continuous model fit: forward, backward and fused Adam of the
     same batched matmuls (ensemble + reward net), on preallocated full batches, no data handling.
 
+    precision "bf16": the ensemble's products in bf16 on a shadow copy, with the same fp32
+    master/Adam bookkeeping as ModelFitter (grads copied to the masters, shadow refreshed).
     Returns step(n_steps) -> None. Same definition as bench/model_fit_bound.py.
     """
+    from real.models.precision import Bf16Shadow
+
     bare_m = EnsembleMLP(n_members, d_in, hidden, d_out, generator)
     bare_r = EnsembleMLP(1, d_in, reward_hidden, 1, generator)
     params = [*bare_m.parameters(), *bare_r.parameters()]
@@ -49,14 +54,24 @@ def bare_fit_loop(
     ym = torch.randn(n_members, batch, d_out, generator=generator)
     xr = torch.randn(1, batch, d_in, generator=generator)
     yr = torch.randn(1, batch, generator=generator)
+    shadow = Bf16Shadow(bare_m) if precision == "bf16" else None
+    xm16 = xm.to(torch.bfloat16)
 
     def run(n_steps: int) -> None:
         for _ in range(n_steps):
-            loss = (bare_m(xm) - ym).pow(2).mean(dim=(1, 2)).sum()
+            if shadow is None:
+                pred = bare_m(xm)
+            else:
+                pred = bare_m.forward_with(xm16, shadow.params).float()
+            loss = (pred - ym).pow(2).mean(dim=(1, 2)).sum()
             loss = loss + (bare_r(xr)[..., 0] - yr).pow(2).mean()
             opt.zero_grad(set_to_none=True)
             loss.backward()
+            if shadow is not None:
+                shadow.to_masters()
             opt.step()
+            if shadow is not None:
+                shadow.refresh()
 
     return run
 

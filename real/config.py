@@ -13,6 +13,9 @@ from typing import Literal
 Variant = Literal["real", "mean"]
 VARIANTS: tuple[str, ...] = ("real", "mean")
 
+# Matrix-product precisions of the continuous model fit (real/models/precision.py).
+PRECISIONS: tuple[str, ...] = ("fp32", "bf16")
+
 THESIS_MAP: tuple[str, ...] = ("SFFF", "FFHF", "FFFF", "FHFG")
 
 
@@ -160,11 +163,19 @@ class ContinuousConfig:
     model_residual: bool = True
     imagine_parallel: int = 0  # imagined rollouts stepped together; 0 = imagined_steps // horizon
     log_timing: bool = True  # log time/<phase> seconds each iteration
+    # Matrix products of the model fit: "fp32", or "bf16" (bf16 products on the CPU's AMX /
+    # AVX-512 BF16 units or a GPU's tensor cores; fp32 master weights, Adam state, losses and
+    # normalisers). Part of the cell: runs of the two never share a curve.
+    precision: str = "fp32"
 
     def __post_init__(self) -> None:
         _check_common(self)
         if self.env not in ("cartpole", "pendulum"):
             raise ConfigError("env", f"must be cartpole or pendulum, got {self.env!r}")
+        if self.precision not in PRECISIONS:
+            raise ConfigError(
+                "precision", f"must be one of {', '.join(PRECISIONS)}, got {self.precision!r}"
+            )
 
 
 CellConfig = FrozenLakeConfig | ContinuousConfig

@@ -20,6 +20,7 @@ import torch
 from torch import nn
 
 from real.models.ensemble import EnsembleMLP
+from real.models.precision import Bf16Shadow, Precision
 
 
 def _stats(x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -132,6 +133,10 @@ class ModelFitter:
     of every member and of the reward net is gathered in one indexing op from preallocated,
     pre-standardised tensors, and the loss is summed over members so each member's gradient
     is that of its own mean-squared error. Losses are accumulated on-device and read once.
+
+    `precision="bf16"`: the ensemble's matrix products run in bf16 on a shadow copy of its
+    weights (real/models/precision.py); master weights, Adam state, losses, targets and the
+    normalisers stay fp32. The 1x64 reward net stays fp32 (its products are too small to gain).
     """
 
     def __init__(
@@ -142,8 +147,10 @@ class ModelFitter:
         epochs: int,
         batch: int,
         generator: torch.Generator,
+        precision: Precision = "fp32",
     ) -> None:
         self.ensemble, self.reward = ensemble, reward
+        self.shadow = Bf16Shadow(ensemble.net) if precision == "bf16" else None
         self.epochs, self.batch, self.gen = epochs, batch, generator
         params = list(ensemble.net.parameters()) + list(reward.net.parameters())
         dev = next(ensemble.parameters()).device
@@ -177,6 +184,9 @@ class ModelFitter:
         n_batches = -(-n // b)
         last_loss_m = torch.zeros((), device=self.device)
         last_loss_r = torch.zeros((), device=self.device)
+        shadow = self.shadow
+        if shadow is not None:
+            shadow.refresh()  # the masters may have been loaded or changed since the last fit
         for epoch in range(self.epochs):
             perm = torch.argsort(torch.rand(e + 1, n, generator=self.gen), dim=1).to(self.device)
             acc_m = torch.zeros((), device=self.device)
@@ -184,13 +194,21 @@ class ModelFitter:
             for i in range(n_batches):
                 idx = perm[:, i * b : (i + 1) * b]  # (E+1, b')
                 batch = xy[idx]  # (E+1, b', in + out + 1), one gather for every net
-                pred = ens.net(batch[:e, :, :d_in])  # (E, b', o)
+                if shadow is None:
+                    pred = ens.net(batch[:e, :, :d_in])  # (E, b', o)
+                else:
+                    x16 = batch[:e, :, :d_in].to(torch.bfloat16)
+                    pred = ens.net.forward_with(x16, shadow.params).float()
                 loss_m = (pred - batch[:e, :, d_in : d_in + d_out]).pow(2).mean(dim=(1, 2)).sum()
                 pred_r = rnet.net(batch[e:, :, :d_in])  # (1, b', 1)
                 loss_r = (pred_r[..., 0] - batch[e:, :, -1]).pow(2).mean()
                 self.opt.zero_grad(set_to_none=True)
                 (loss_m + loss_r).backward()
+                if shadow is not None:
+                    shadow.to_masters()
                 self.opt.step()
+                if shadow is not None:
+                    shadow.refresh()
                 if epoch == self.epochs - 1:
                     w = idx.shape[1] / n
                     acc_m = acc_m + loss_m.detach() * w

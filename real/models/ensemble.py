@@ -62,6 +62,18 @@ class EnsembleMLP(nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.net(x)
 
+    def forward_with(self, x: torch.Tensor, params: Sequence[torch.Tensor]) -> torch.Tensor:
+        """The same stack with other parameter tensors (e.g. a bf16 copy), in `parameters()`
+        order (weight, bias per layer): x (E, B, in) -> (E, B, out) in the params' dtype."""
+        h, i = x, 0
+        for layer in self.net:
+            if isinstance(layer, EnsembleLinear):
+                h = torch.baddbmm(params[i + 1], h, params[i])
+                i += 2
+            else:
+                h = layer(h)
+        return h
+
     def forward_members(self, x: torch.Tensor, member: torch.Tensor) -> torch.Tensor:
         """Apply member `member[i]` to row `x[i]`.
 

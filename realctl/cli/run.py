@@ -92,6 +92,7 @@ def run(
             raise GridError("", "--start-method", "is only used with --backend local")
     except GridError as err:
         raise fail(str(err)) from None
+    _warn_emulated_bf16(cells)
     uri = resolve_tracking_uri(tracking_uri)
     if backend == "ray":
         problem = check_ray_options(uri, address)
@@ -148,3 +149,31 @@ def run(
         raise typer.Exit(130)
     if summary.failed:
         raise typer.Exit(1)
+
+
+def _warn_emulated_bf16(cells) -> None:
+    """One line before the first cell when bf16 cells would run emulated (slower than fp32)."""
+    devices = {
+        getattr(c.config, "device", "cpu")
+        for c in cells
+        if getattr(c.config, "precision", "fp32") == "bf16"
+    }
+    if not devices:
+        return
+    from real.models.precision import bf16_matmul_supported
+
+    for dev in sorted(devices):
+        where = "cuda" if dev == "auto" and _cuda() else ("cpu" if dev == "auto" else dev)
+        if not bf16_matmul_supported(where):
+            typer.echo(
+                f'warning: precision = "bf16" cells on {where}, which has no bf16 matrix units '
+                "(AVX-512 BF16 / AMX, or a bf16 GPU): they run emulated, slower than fp32; "
+                '--profile paper_fp32 (or precision = "fp32") runs the fp32 cells instead',
+                err=True,
+            )
+
+
+def _cuda() -> bool:
+    import torch
+
+    return torch.cuda.is_available()

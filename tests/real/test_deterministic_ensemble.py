@@ -87,3 +87,45 @@ def test_fit_is_deterministic_given_generator() -> None:
         return ens.forward_all(x, a)
 
     torch.testing.assert_close(run(), run(), rtol=0, atol=0)
+
+
+def _nonlinear_fit(precision: str, epochs: int = 40) -> tuple[float, DeterministicEnsemble]:
+    g = torch.Generator().manual_seed(5)
+    ens = DeterministicEnsemble(3, 4, 1, (64, 64), g)
+    rnet = RewardNet(4, 1, (32,), g)
+    n = 800
+    obs, act = torch.randn(n, 4, generator=g), torch.randn(n, 1, generator=g)
+    nxt = obs + 0.1 * torch.sin(2 * obs) + 0.05 * act
+    fitter = ModelFitter(ens, rnet, 5e-3, epochs, 100, g, precision=precision)
+    loss_m, _ = fitter.fit(obs, act, nxt, obs[:, 0] ** 2)
+    return loss_m, ens
+
+
+def test_bf16_fit_reaches_the_fp32_loss() -> None:
+    """bf16 products with fp32 masters learn as fp32 does: on a learnable nonlinear target the
+    last-epoch loss (standardised MSE) is within 1.5x of fp32's plus 1e-3, and both learn."""
+    fp32, _ = _nonlinear_fit("fp32")
+    bf16, ens = _nonlinear_fit("bf16")
+    assert fp32 < 0.05 and bf16 < 0.05  # from ~1 (standardised) before the fit
+    assert bf16 <= 1.5 * fp32 + 1e-3, (fp32, bf16)
+    # The masters stay fp32 (the shadow is internal): the saved state is the same dtype as ever.
+    assert all(p.dtype == torch.float32 for p in ens.parameters())
+
+
+def test_bf16_shadow_moves_the_masters_every_step() -> None:
+    """The autocast trap (stale cached bf16 weights) would leave the shadow behind the masters;
+    here the shadow equals the masters (rounded) after a fit, and the fit changed them."""
+    from real.models.precision import Bf16Shadow
+
+    g = torch.Generator().manual_seed(6)
+    ens = DeterministicEnsemble(2, 3, 1, (16,), g)
+    before = [p.detach().clone() for p in ens.parameters()]
+    rnet = RewardNet(3, 1, (8,), g)
+    fitter = ModelFitter(ens, rnet, 1e-2, 3, 40, g, precision="bf16")
+    x, a = torch.randn(90, 3, generator=g), torch.randn(90, 1, generator=g)
+    fitter.fit(x, a, x * 0.9, x[:, 0])
+    assert isinstance(fitter.shadow, Bf16Shadow)
+    for p0, m, s in zip(before, fitter.shadow.masters, fitter.shadow.params, strict=True):
+        assert not torch.equal(p0, m)
+        torch.testing.assert_close(s.float(), m, rtol=1e-2, atol=1e-2)
+        assert torch.equal(s, m.to(torch.bfloat16))
