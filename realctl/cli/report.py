@@ -495,3 +495,54 @@ def echo_all(res) -> None:
     for warning in res.warnings:
         typer.secho(f"warning: {warning}", err=True, fg=typer.colors.YELLOW)
     typer.echo(f"wrote {len(res.written)} files under {res.out}; see {res.out / 'REPORT.md'}")
+
+
+@app.command("compare")
+def compare_cmd(
+    grid: GridOpt = "cartpole",
+    profile: Annotated[
+        str, typer.Option("--profile", "-p", help="Profile A (the one under test).")
+    ] = "precision_bf16",
+    against: Annotated[
+        str, typer.Option("--against", help="Profile B (the reference).")
+    ] = "precision_fp32",
+    metric: Annotated[str, typer.Option(help="Metric to compare.")] = "eval/return",
+    margin: Annotated[
+        float | None,
+        typer.Option(
+            help="Equivalence margin in the metric's units (default per env: CartPole 25, "
+            "Pendulum 50, FrozenLake 0.05).",
+            show_default=False,
+        ),
+    ] = None,
+    band: BandOpt = Band.std,
+    out: OutOpt = None,
+    tracking_uri: TrackingOpt = None,
+) -> None:
+    """Two profiles of one grid: overlaid curves and a paired equivalence test (TOST) per curve.
+
+    Default: the bf16 precision check against fp32 (docs/REPRODUCTION.md).
+    """
+    from realctl.report import compare as cmp
+
+    uri = resolve_tracking_uri(tracking_uri)
+    try:
+        col.check_store(uri)
+        res = cmp.run_compare(
+            uri,
+            grid,
+            profile,
+            against,
+            out or Path("figures") / "compare",
+            metric=metric,
+            margin=margin,
+            band=band.value,
+            report_version=_report_version(),
+        )
+    except (col.ReportError, MlflowException) as exc:
+        raise fail(str(exc).splitlines()[0] if str(exc) else type(exc).__name__) from None
+    for path in res.paths:
+        typer.echo(f"wrote {path}")
+    typer.echo(cmp.markdown_table(res.results))
+    for w in res.warnings:
+        typer.secho(f"warning: {w}", err=True, fg=typer.colors.YELLOW)
