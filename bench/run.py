@@ -40,7 +40,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import naive  # noqa: E402  (bench/naive.py, beside this file)
 
-from real.config import ContinuousConfig, FrozenLakeConfig  # noqa: E402
+from real.config import PRECISIONS, ContinuousConfig, FrozenLakeConfig  # noqa: E402
 from real.rng import Rngs  # noqa: E402
 from real.sink import MemorySink  # noqa: E402
 
@@ -54,6 +54,7 @@ PHASE_NAMES = {
     "eval": "evaluation",
 }
 TARGETS = {"model_fit": 0.70, "imagination": 20.0, "evaluation": 5.0}
+BF16_SPEEDUP_TARGET = 2.5  # the bf16 fit over the fp32 fit, same rounds (issue 11)
 FL_CELL_TARGET_S = 20.0
 RSS_TARGET_MIB = 1024.0
 GRID_BOUND_TARGET = 1.3  # a paper grid's projected wall-clock / the sum of its phases' bounds
@@ -342,33 +343,50 @@ def bench_continuous(env: str, tiny: bool, worker_tmp: Path | None) -> dict[str,
     ep_b = 1 if tiny else 10
     n, b = obs.shape[0], cfg.model_batch
 
-    def make_fitter(src: ModelFitter | None) -> ModelFitter:
+    def make_fitter(src: ModelFitter | None, precision: str) -> ModelFitter:
         _, fe, fr, _, _ = _components(cfg, torch.Generator().manual_seed(2), None)
-        f = ModelFitter(fe, fr, cfg.model_lr, cfg.model_epochs, b, torch.Generator().manual_seed(4))
+        f = ModelFitter(
+            fe,
+            fr,
+            cfg.model_lr,
+            cfg.model_epochs,
+            b,
+            torch.Generator().manual_seed(4),
+            precision=precision,  # type: ignore[arg-type]
+        )
         if src is not None:
             fe.load_state_dict(src.ensemble.state_dict())
             fr.load_state_dict(src.reward.state_dict())
             f.opt.load_state_dict(src.opt.state_dict())
         return f
 
-    fitter = make_fitter(None)
+    # The cell's own precision (the paper profile's) is "the fit"; both precisions are timed.
+    prec = cfg.precision
+    fitter = make_fitter(None, prec)
     k1 = min(cfg.samples_per_iter, n)
     t_warm, _ = timed(lambda: fitter.fit(obs[:k1], act[:k1], nxt[:k1], rew[:k1]))
     t_warm2 = timed(lambda: fitter.fit(obs, act, nxt, rew))[0] if not tiny else math.nan
-    fitter_raw = make_fitter(fitter)
-    fitter.epochs = fitter_raw.epochs = ep_b
+    fitter_raw = make_fitter(fitter, prec)
+    fitters = {p: make_fitter(fitter, p) for p in PRECISIONS}
+    for f in (fitter, fitter_raw, *fitters.values()):
+        f.epochs = ep_b
     steps = -(-n // b) * ep_b
-    bare = naive.bare_fit_loop(
-        cfg.n_members,
-        sp.obs_dim + sp.act_dim,
-        cfg.model_hidden,
-        sp.obs_dim,
-        cfg.reward_hidden,
-        b,
-        cfg.model_lr,
-        gen,
-    )
-    bare(2)  # warm-up (Adam state, allocator)
+    bares = {
+        p: naive.bare_fit_loop(
+            cfg.n_members,
+            sp.obs_dim + sp.act_dim,
+            cfg.model_hidden,
+            sp.obs_dim,
+            cfg.reward_hidden,
+            b,
+            cfg.model_lr,
+            gen,
+            precision=p,
+        )
+        for p in PRECISIONS
+    }
+    for bare_p in bares.values():
+        bare_p(2)  # warm-up (Adam state, allocator, oneDNN primitives)
 
     def fit_raw() -> None:
         torch.set_flush_denormal(False)
@@ -381,18 +399,35 @@ def bench_continuous(env: str, tiny: bool, worker_tmp: Path | None) -> dict[str,
         {
             "fit": lambda: fitter.fit(obs, act, nxt, rew),
             "fit_raw": fit_raw,
-            "bare": lambda: bare(steps),
+            **{f"fit_{p}": (lambda f=f: f.fit(obs, act, nxt, rew)) for p, f in fitters.items()},
+            **{f"bare_{p}": (lambda bb=bb: bb(steps)) for p, bb in bares.items()},
         },
         rounds=2 if tiny else 3,
     )
-    frac = (n * ep_b / med["fit"]) / (steps * b / med["bare"])
-    frac_raw = (n * ep_b / med["fit_raw"]) / (steps * b / med["bare"])
+    med["bare"] = med[f"bare_{prec}"]
+
+    def of_bound(fit_s: float, bare_s: float) -> float:
+        return (n * ep_b / fit_s) / (steps * b / bare_s)
+
+    frac = of_bound(med["fit"], med["bare"])
+    frac_raw = of_bound(med["fit_raw"], med["bare"])
     scale_ep = cfg.model_epochs / ep_b
+    full = n / (-(-n // b) * b)  # the bare loop runs full batches; the fit's last one is ragged
+    by_prec = {
+        p: {
+            "fit_s": med[f"fit_{p}"] * scale_ep,
+            "bound_s": med[f"bare_{p}"] * scale_ep * full,
+            "fraction_of_bound": of_bound(med[f"fit_{p}"], med[f"bare_{p}"]),
+        }
+        for p in PRECISIONS
+    }
+    speedup = med["fit_fp32"] / med["fit_bf16"]
     refs["model_fit"] = {
+        "precision": prec,
         "ours_s": med["fit"] * scale_ep,
         "ours_no_flush_s": med["fit_raw"] * scale_ep,
-        "ref_s": med["bare"] * scale_ep * (n / (-(-n // b) * b)),
-        "ref": "bare batched-matmul loop: fwd+bwd+fused Adam, same shapes (the bound)",
+        "ref_s": med["bare"] * scale_ep * full,
+        "ref": f"bare batched-matmul loop: fwd+bwd+fused Adam, same shapes, {prec} (the bound)",
         "kind": "fraction_of_bound",
         "ratio": frac,
         "ratio_no_flush": frac_raw,
@@ -400,11 +435,21 @@ def bench_continuous(env: str, tiny: bool, worker_tmp: Path | None) -> dict[str,
         "ok": frac >= TARGETS["model_fit"],
         "iteration1_fit_s": t_warm,
         "iteration2_fit_s": t_warm2,
-        "note": f"{ep_b} epochs x {n} samples timed in the fitter's iteration-3 state (after "
-        f"{cfg.model_epochs}-epoch fits on {k1}, then {n} samples: {t_warm:.1f} s, "
-        f"{t_warm2:.1f} s), scaled to {cfg.model_epochs} epochs; with "
+        "precisions": by_prec,
+        "bf16_speedup": speedup,
+        "bf16_speedup_target": BF16_SPEEDUP_TARGET,
+        "bf16_speedup_ok": speedup >= BF16_SPEEDUP_TARGET,
+        "note": f"precision {prec}; {ep_b} epochs x {n} samples timed in the fitter's "
+        f"iteration-3 state (after {cfg.model_epochs}-epoch fits on {k1}, then {n} samples: "
+        f"{t_warm:.1f} s, {t_warm2:.1f} s), scaled to {cfg.model_epochs} epochs; with "
         f"denormals not flushed (the worker flushes them): {100 * frac_raw:.0f}% of bound "
-        f"({med['fit_raw'] * scale_ep:.2f} s)",
+        f"({med['fit_raw'] * scale_ep:.2f} s). Both precisions in the same rounds: fp32 fit "
+        f"{by_prec['fp32']['fit_s']:.2f} s at {100 * by_prec['fp32']['fraction_of_bound']:.0f}% "
+        f"of the fp32 bound ({by_prec['fp32']['bound_s']:.2f} s); bf16 fit "
+        f"{by_prec['bf16']['fit_s']:.2f} s at {100 * by_prec['bf16']['fraction_of_bound']:.0f}% "
+        f"of the bf16 bound ({by_prec['bf16']['bound_s']:.2f} s); bf16 fit {speedup:.2f}x the "
+        f"fp32 fit (target >= {BF16_SPEEDUP_TARGET:g}x: "
+        f"{'yes' if speedup >= BF16_SPEEDUP_TARGET else 'NO'})",
     }
 
     # imagination vs one sample at a time, members in a Python loop
@@ -848,6 +893,30 @@ def markdown(results: dict[str, Any]) -> str:
             f"**{c['total_s']:.2f}** | 100% | one core, in-process | | | < {c['target_s']:g} s | "
             f"{'yes' if c['ok'] else 'NO'} |"
         )
+    prec_rows = [
+        (env, e["refs"]["model_fit"])
+        for env, e in results["envs"].items()
+        if env != "frozenlake" and "precisions" in e["refs"].get("model_fit", {})
+    ]
+    if prec_rows:
+        lines += [
+            "",
+            "## Model fit by precision (same rounds, 100 epochs on the full buffer)",
+            "",
+            "| env | precision | fit (s) | bound (s) | fit / bound | fit speed-up over fp32 |",
+            "|---|---|---:|---:|---:|---:|",
+        ]
+        for env, r in prec_rows:
+            for p, v in r["precisions"].items():
+                up = r["precisions"]["fp32"]["fit_s"] / v["fit_s"]
+                mark = ""
+                if p == "bf16":
+                    mark = f" (target >= {r['bf16_speedup_target']:g}x: "
+                    mark += "yes)" if r["bf16_speedup_ok"] else "NO)"
+                lines.append(
+                    f"| {env} | {p} | {v['fit_s']:.2f} | {v['bound_s']:.2f} | "
+                    f"{100 * v['fraction_of_bound']:.0f}% | {up:.2f}x{mark} |"
+                )
     lines += ["", "Notes on the references:", ""]
     for env, e in results["envs"].items():
         for k, r in e["refs"].items():

@@ -39,12 +39,17 @@ def test_bench_tiny_writes_json_and_markdown(tmp_path: Path) -> None:
         for r in e["refs"].values():
             assert {"ours_s", "ref_s", "ratio", "target", "ok", "kind"} <= set(r)
             assert r["ours_s"] > 0 and r["ref_s"] > 0
+        fit = e["refs"]["model_fit"]
+        assert set(fit["precisions"]) == {"fp32", "bf16"} and fit["bf16_speedup"] > 0
+        for v in fit["precisions"].values():
+            assert v["fit_s"] > 0 and v["bound_s"] > 0 and v["fraction_of_bound"] > 0
     fl = data["envs"]["frozenlake"]
     assert {"collect", "model_fit", "imagination", "eval"} <= set(fl["cell"]["phases"])
     assert fl["cell"]["total_s"] > 0
     assert {"model_fit", "imagination", "evaluation"} == set(fl["refs"])
     md = (tmp_path / "bench.md").read_text()
     assert "| cartpole | model fit |" in md and "paper cell" in md
+    assert "| cartpole | bf16 |" in md and "| pendulum | fp32 |" in md
 
 
 @pytest.mark.slow  # two FrozenLake worker processes at the tiny size, one forked, one spawned
