@@ -66,3 +66,21 @@ def test_unreachable_server_is_one_line(tmp_path):
         assert res.exit_code == 2, res.output
         assert "cannot open the tracking store http://127.0.0.1:9" in res.output
         assert "Traceback" not in res.output
+
+
+def test_bf16_cells_on_a_cpu_without_bf16_units_say_so_first(tmp_path, monkeypatch):
+    """One line before any cell, naming the switch; the dry run still lists the cells."""
+    from pathlib import Path
+
+    import real.models.precision as precision
+
+    root = Path(__file__).resolve().parents[2]
+    args = ["run", "--grid", "cartpole", "--profile", "smoke", "--dry-run"]
+    args += ["--config", str(root / "experiments.toml"), "--tracking-uri", uri_for(tmp_path)]
+    monkeypatch.setattr(precision, "bf16_matmul_supported", lambda device="cpu": False)
+    res = cli.invoke(app, args)
+    assert res.exit_code == 0, res.output
+    lines = [ln for ln in res.output.splitlines() if ln.startswith("warning:")]
+    assert len(lines) == 1 and "emulated" in lines[0] and "paper_fp32" in lines[0]
+    monkeypatch.setattr(precision, "bf16_matmul_supported", lambda device="cpu": True)
+    assert "emulated" not in cli.invoke(app, args).output
