@@ -180,3 +180,120 @@ def config_class(env: str) -> type[FrozenLakeConfig] | type[ContinuousConfig]:
 
 
 ENVS: tuple[str, ...] = ("frozenlake", "cartpole", "pendulum")
+
+
+# ------------------------------------------------------------------------ robustness sweeps
+
+# Physical parameters a sweep may vary, per env, by gymnasium's own attribute names (the
+# FrozenLake-v1 constructor's `success_rate`; CartPoleEnv's and PendulumEnv's attributes).
+ROBUST_PARAMS: dict[str, tuple[str, ...]] = {
+    "frozenlake": ("success_rate",),
+    "cartpole": ("gravity", "masscart", "masspole", "length", "force_mag", "tau"),
+    "pendulum": ("g", "m", "l", "dt", "max_speed", "max_torque"),
+}
+
+
+def _steps(lo: float, hi: float, n: int) -> tuple[float, ...]:
+    return tuple(round(lo + (hi - lo) * i / (n - 1), 10) for i in range(n))
+
+
+# The defaults follow issue 13: FrozenLake's success_rate from gymnasium's default 1/3 to no
+# slip; CartPole over the "extreme" ranges of Packer et al. 2018 (length [0.05, 1.0], masspole
+# [0.01, 1.0], force_mag [1, 20]); Pendulum m and l over [0.5, 1.5], g over [5, 15]. Every list
+# holds the nominal value, so a 1-D curve passes through the training point.
+ROBUST_DEFAULTS: dict[str, dict[str, object]] = {
+    "frozenlake": {
+        "sweep": (("success_rate", (1 / 3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0)),),
+        "grid2d": (),
+        "claim_eps": 0.3,
+    },
+    "cartpole": {
+        "sweep": (
+            ("length", (0.05, 0.15, 0.25, 0.375, 0.5, 0.625, 0.75, 0.875, 1.0)),
+            ("masspole", (0.01, 0.025, 0.05, 0.1, 0.2, 0.35, 0.5, 0.75, 1.0)),
+            ("force_mag", (1.0, 3.0, 5.0, 7.5, 10.0, 12.5, 15.0, 17.5, 20.0)),
+        ),
+        "grid2d": ("length", "masspole"),
+        "claim_eps": 0.0,
+    },
+    "pendulum": {
+        "sweep": (
+            ("m", _steps(0.5, 1.5, 9)),
+            ("l", _steps(0.5, 1.5, 9)),
+            ("g", _steps(5.0, 15.0, 9)),
+        ),
+        "grid2d": ("m", "l"),
+        "claim_eps": 0.0,
+    },
+}
+
+
+@dataclass(frozen=True)
+class RobustnessConfig:
+    """A sweep of one env's physical parameters for evaluating stored policies (issue 13).
+
+    `sweep`: (param, values) pairs, each a 1-D sweep with the other params at their nominal
+    value; `grid2d`: () or two of the swept params, evaluated on the product of their values.
+    `episodes` per point (CartPole/Pendulum; FrozenLake is evaluated exactly), drawn from
+    `seed` (the same start states and action noise at every point and for every policy:
+    common random numbers). `claim_eps`: the REAL instance the robustness claim compares with
+    the baseline (a report setting, not part of the sweep's identity).
+    """
+
+    env: str = "cartpole"
+    sweep: tuple[tuple[str, tuple[float, ...]], ...] = ()
+    grid2d: tuple[str, ...] = ()
+    episodes: int = 100
+    seed: int = 0
+    claim_eps: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.env not in ROBUST_PARAMS:
+            raise ConfigError("env", f"must be one of {', '.join(ROBUST_PARAMS)}, got {self.env!r}")
+        allowed = ROBUST_PARAMS[self.env]
+        if not self.sweep:
+            raise ConfigError("sweep", "must name at least one parameter")
+        for name, values in self.sweep:
+            if name not in allowed:
+                raise ConfigError(
+                    f"sweep.{name}",
+                    f"not a {self.env} parameter (valid: {', '.join(allowed)})",
+                )
+            if not values:
+                raise ConfigError(f"sweep.{name}", "must not be empty")
+            for i, v in enumerate(values):
+                if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                    raise ConfigError(f"sweep.{name}[{i}]", f"must be a finite number, got {v!r}")
+                if v <= 0:
+                    raise ConfigError(f"sweep.{name}[{i}]", f"must be > 0, got {v}")
+                if name == "success_rate" and v > 1:
+                    raise ConfigError(f"sweep.{name}[{i}]", f"must be in (0, 1], got {v}")
+                if v in values[:i]:
+                    raise ConfigError(f"sweep.{name}[{i}]", f"duplicate value {v}")
+        names = [n for n, _ in self.sweep]
+        if len(set(names)) != len(names):
+            raise ConfigError("sweep", "a parameter is listed twice")
+        if self.grid2d:
+            if len(self.grid2d) != 2 or self.grid2d[0] == self.grid2d[1]:
+                raise ConfigError("grid2d", f"must be two different parameters, got {self.grid2d}")
+            for n in self.grid2d:
+                if n not in names:
+                    raise ConfigError("grid2d", f"{n!r} is not in the sweep ({', '.join(names)})")
+        if isinstance(self.episodes, bool) or not isinstance(self.episodes, int):
+            raise ConfigError("episodes", f"must be an integer, got {self.episodes!r}")
+        if self.episodes < 1:
+            raise ConfigError("episodes", f"must be >= 1, got {self.episodes}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise ConfigError("seed", f"must be an integer >= 0, got {self.seed!r}")
+        if not 0.0 <= self.claim_eps <= 1.0:
+            raise ConfigError("claim_eps", f"must be in [0, 1], got {self.claim_eps}")
+
+    def values(self, name: str) -> tuple[float, ...]:
+        return dict(self.sweep)[name]
+
+
+def default_robustness(env: str) -> RobustnessConfig:
+    """The issue-13 sweep of an env (frozenlake, cartpole, pendulum)."""
+    if env not in ROBUST_DEFAULTS:
+        raise ConfigError("env", f"no robustness sweep for env {env!r}")
+    return RobustnessConfig(env=env, **ROBUST_DEFAULTS[env])  # type: ignore[arg-type]

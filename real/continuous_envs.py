@@ -9,7 +9,7 @@ re-implementation of gymnasium's dynamics, checked against gymnasium in the test
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
 import gymnasium as gym
@@ -23,6 +23,23 @@ CP_X_LIMIT = 2.4
 CP_THETA_LIMIT = 12 * 2 * math.pi / 360  # 12 degrees, in radians
 # gymnasium's Pendulum constants (classic_control/pendulum.py).
 PD_MAX_SPEED, PD_MAX_TORQUE, PD_DT, PD_G, PD_M, PD_L = 8.0, 2.0, 0.05, 10.0, 1.0, 1.0
+# The same constants by gymnasium's attribute names: the nominal values of a robustness sweep.
+CP_NOMINAL: dict[str, float] = {
+    "gravity": CP_GRAVITY,
+    "masscart": CP_MASSCART,
+    "masspole": CP_MASSPOLE,
+    "length": CP_LENGTH,
+    "force_mag": CP_FORCE,
+    "tau": CP_TAU,
+}
+PD_NOMINAL: dict[str, float] = {
+    "g": PD_G,
+    "m": PD_M,
+    "l": PD_L,
+    "dt": PD_DT,
+    "max_speed": PD_MAX_SPEED,
+    "max_torque": PD_MAX_TORQUE,
+}
 
 
 @dataclass(frozen=True)
@@ -135,18 +152,54 @@ def cartpole_step(state: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
 
 
 def pendulum_step_np(
-    th: np.ndarray, thdot: np.ndarray, u: np.ndarray
+    th: np.ndarray,
+    thdot: np.ndarray,
+    u: np.ndarray,
+    params: Mapping[str, np.ndarray | float] | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """gymnasium's Pendulum-v1 step, batched in numpy (float64 state, like gymnasium).
 
-    th, thdot, u: (B,) -> (new th, new thdot, reward), each (B,). u is clipped to [-2, 2].
+    th, thdot, u: (B,) -> (new th, new thdot, reward), each (B,). u is clipped to
+    [-max_torque, max_torque]. `params` may set gymnasium's attributes ``g, m, l, dt,
+    max_speed, max_torque`` per row ((B,) arrays or scalars); the others keep their defaults.
     """
-    u = np.clip(u, -PD_MAX_TORQUE, PD_MAX_TORQUE)
+    p = {**PD_NOMINAL, **(params or {})}
+    u = np.clip(u, -p["max_torque"], p["max_torque"])
+    g, m, ln, dt = p["g"], p["m"], p["l"], p["dt"]
     ang = ((th + np.pi) % (2 * np.pi)) - np.pi
     reward = -(ang**2 + 0.1 * thdot**2 + 0.001 * u**2)
-    new_thdot = thdot + (3 * PD_G / (2 * PD_L) * np.sin(th) + 3.0 / (PD_M * PD_L**2) * u) * PD_DT
-    new_thdot = np.clip(new_thdot, -PD_MAX_SPEED, PD_MAX_SPEED)
-    return th + new_thdot * PD_DT, new_thdot, reward
+    new_thdot = thdot + (3 * g / (2 * ln) * np.sin(th) + 3.0 / (m * ln**2) * u) * dt
+    new_thdot = np.clip(new_thdot, -p["max_speed"], p["max_speed"])
+    return th + new_thdot * dt, new_thdot, reward
+
+
+def cartpole_step_np(
+    state: np.ndarray, action: np.ndarray, params: Mapping[str, np.ndarray | float] | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """gymnasium's CartPole-v1 step (Euler), batched in numpy with float64 state.
+
+    state (B, 4), action (B,) in {0, 1} -> (next state (B, 4), terminated (B,) bool).
+    `params` may set ``gravity, masscart, masspole, length, force_mag, tau`` per row; the total
+    mass and polemass_length are recomputed from them (gymnasium computes them once in
+    __init__, so an env whose attributes are changed must recompute them too).
+    """
+    p = {**CP_NOMINAL, **(params or {})}
+    x, x_dot, th, th_dot = state.T
+    force = np.where(np.asarray(action) == 1, 1.0, -1.0) * p["force_mag"]
+    total_mass = p["masspole"] + p["masscart"]
+    pml = p["masspole"] * p["length"]
+    cos, sin = np.cos(th), np.sin(th)
+    temp = (force + pml * np.square(th_dot) * sin) / total_mass
+    th_acc = (p["gravity"] * sin - cos * temp) / (
+        p["length"] * (4.0 / 3.0 - p["masspole"] * np.square(cos) / total_mass)
+    )
+    x_acc = temp - pml * th_acc * cos / total_mass
+    tau = p["tau"]
+    nxt = np.stack(
+        [x + tau * x_dot, x_dot + tau * x_acc, th + tau * th_dot, th_dot + tau * th_acc], axis=1
+    )
+    terminated = (np.abs(nxt[:, 0]) > CP_X_LIMIT) | (np.abs(nxt[:, 2]) > CP_THETA_LIMIT)
+    return nxt, terminated
 
 
 def pendulum_obs_np(th: np.ndarray, thdot: np.ndarray) -> np.ndarray:
@@ -158,18 +211,81 @@ ActFn = Callable[[torch.Tensor], torch.Tensor]
 """obs (B, obs_dim) float32 on the policy's device -> raw sampled action (B,) or (B, 1)."""
 
 
+def nominal_params(env: str) -> dict[str, float]:
+    """gymnasium's default physical parameters of "cartpole" or "pendulum", by attribute name."""
+    return dict(CP_NOMINAL if env == "cartpole" else PD_NOMINAL)
+
+
+def reset_states(env: str, n: int, rng: np.random.Generator) -> np.ndarray:
+    """n start states from the env's reset distribution, float64: CartPole (n, 4) uniform in
+    [-0.05, 0.05]; Pendulum (n, 2) = (theta uniform in [-pi, pi], theta_dot in [-1, 1])."""
+    if env == "cartpole":
+        return rng.uniform(-0.05, 0.05, size=(n, 4))
+    th = rng.uniform(-np.pi, np.pi, size=n)
+    return np.stack([th, rng.uniform(-1.0, 1.0, size=n)], axis=1)
+
+
+@torch.no_grad()
+def rollout_returns(
+    env: str,
+    act: ActFn,
+    init: np.ndarray,
+    params: Mapping[str, np.ndarray | float] | None = None,
+    device: torch.device | str = "cpu",
+) -> np.ndarray:
+    """Undiscounted returns of one episode per row, stepping the numpy dynamics in one batch.
+
+    init: (B, 4) CartPole states or (B, 2) Pendulum (theta, theta_dot), float64; params: the
+    physical parameters per row (see `cartpole_step_np` / `pendulum_step_np`). CartPole: reward
+    1 per step up to and including the terminating one, at most 500 steps; Pendulum: 200 steps.
+    Returns (B,) float64.
+    """
+    sp = spec(env)
+    n = init.shape[0]
+    returns = np.zeros(n, dtype=np.float64)
+    if env == "cartpole":
+        state = np.array(init, dtype=np.float64)
+        alive = np.ones(n, dtype=bool)
+        for _ in range(sp.time_limit):
+            obs = torch.as_tensor(state.astype(np.float32), device=device)
+            a = act(obs).reshape(-1).cpu().numpy().astype(np.int64)
+            state, term = cartpole_step_np(state, a, params)
+            returns += alive
+            alive &= ~term
+            if not alive.any():
+                break
+        return returns
+    th, thdot = np.array(init[:, 0], dtype=np.float64), np.array(init[:, 1], dtype=np.float64)
+    for _ in range(sp.time_limit):
+        obs = torch.as_tensor(pendulum_obs_np(th, thdot), device=device)
+        u = act(obs).reshape(-1).cpu().numpy().astype(np.float64)
+        th, thdot, r = pendulum_step_np(th, thdot, u, params)
+        returns += r
+    return returns
+
+
 @torch.no_grad()
 def evaluate(
-    env: str, act: ActFn, episodes: int, seed: int, device: torch.device | str = "cpu"
+    env: str,
+    act: ActFn,
+    episodes: int,
+    seed: int,
+    device: torch.device | str = "cpu",
+    params: Mapping[str, np.ndarray | float] | None = None,
 ) -> np.ndarray:
     """Run `episodes` episodes of the (stochastic) policy on the TRUE env, all in one batch.
 
     Returns the (episodes,) undiscounted returns. CartPole uses gymnasium's native vector env
     (one episode per sub-env; steps after a sub-env's first episode ends are ignored);
     Pendulum uses `pendulum_step_np` with gymnasium's reset distribution for 200 steps.
+    With `params` (gymnasium attribute -> (episodes,) array or scalar) both envs step the numpy
+    dynamics (`rollout_returns`) with those physical parameters per episode.
     """
     sp = spec(env)
     returns = np.zeros(episodes, dtype=np.float64)
+    if params is not None:
+        init = reset_states(env, episodes, np.random.default_rng(seed))
+        return rollout_returns(env, act, init, params, device)
     if env == "cartpole":
         venv = gym.make_vec(
             "CartPole-v1", num_envs=episodes, vectorization_mode="vector_entry_point"

@@ -20,7 +20,13 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from real.config import ConfigError, ContinuousConfig, FrozenLakeConfig
+from real.config import (
+    ROBUST_DEFAULTS,
+    ConfigError,
+    ContinuousConfig,
+    FrozenLakeConfig,
+    RobustnessConfig,
+)
 from realctl.probe import ProbeConfig
 from realctl.schema import run_name
 
@@ -33,7 +39,8 @@ CONFIG_CLASSES: dict[str, type] = {
     "probe": ProbeConfig,
 }
 GRID_KEYS = ("env", "eps", "baselines", "seeds", "params", "description")
-PROFILE_KEYS = ("description",)
+PROFILE_KEYS = ("description", "robustness")
+ROBUSTNESS_KEYS = ("sweep", "grid2d", "episodes", "seed", "claim_eps")
 PROFILE_GRID_KEYS = ("eps", "baselines", "seeds", "params")
 BASELINES = ("mean",)
 # Fields that the grid sets itself, per cell: never from [params].
@@ -191,6 +198,29 @@ class Experiments:
     grids: dict[str, Grid]
     profiles: dict[str, dict[str, dict[str, Any]]]  # profile -> grid -> overrides
     descriptions: dict[str, str]
+    # [robustness.<grid>] and [profiles.<p>.robustness.<grid>]: checked values, by key
+    robust_base: dict[str, dict[str, Any]] = dataclasses.field(default_factory=dict)
+    robust_profiles: dict[str, dict[str, dict[str, Any]]] = dataclasses.field(
+        default_factory=dict
+    )
+
+    def robustness(self, name: str, profile: str = "paper") -> RobustnessConfig:
+        """The robustness sweep of grid `name` at `profile`: the env's defaults (issue 13),
+        then [robustness.<grid>], then the profile's [profiles.<p>.robustness.<grid>]."""
+        g = self.grid(name, profile)
+        if g.env not in ROBUST_DEFAULTS:
+            raise GridError(self.source, f"robustness.{name}", f"no sweep for env {g.env!r}")
+        base = self.robust_base.get(name, {})
+        over = self.robust_profiles.get(profile, {}).get(name, {})
+        fields = {**ROBUST_DEFAULTS[g.env], **base, **over}
+        try:
+            return RobustnessConfig(env=g.env, **fields)
+        except ConfigError as err:
+            top = err.field.split(".")[0].split("[")[0]
+            where = (
+                f"profiles.{profile}.robustness.{name}" if top in over else f"robustness.{name}"
+            )
+            raise GridError(self.source, f"{where}.{err.field}", err.problem) from None
 
     def grid(self, name: str, profile: str = "paper") -> Grid:
         """The grid `name` with `profile`'s overrides applied (validated)."""
@@ -288,7 +318,7 @@ def load(config: Path | None = None) -> Experiments:
 
 
 def parse(raw: dict[str, Any], source: str = "experiments.toml") -> Experiments:
-    _check_keys(raw, ("grids", "profiles"), "", source)
+    _check_keys(raw, ("grids", "profiles", "robustness"), "", source)
     grids_raw = _table(raw.get("grids"), "grids", source)
     if not grids_raw:
         raise GridError(source, "grids", "no grids defined")
@@ -296,11 +326,16 @@ def parse(raw: dict[str, Any], source: str = "experiments.toml") -> Experiments:
     profiles_raw = _table(raw.get("profiles", {}), "profiles", source)
     profiles: dict[str, dict[str, dict[str, Any]]] = {"paper": {}}
     descriptions: dict[str, str] = {}
+    robust_base = _parse_robustness(raw.get("robustness"), "robustness", source, grids)
+    robust_profiles: dict[str, dict[str, dict[str, Any]]] = {}
     for pname, praw in profiles_raw.items():
         where = f"profiles.{pname}"
         praw = _table(praw, where, source)
         _check_keys(praw, (*PROFILE_KEYS, *grids), where, source, what="key or grid")
         descriptions[pname] = str(praw.get("description", ""))
+        robust_profiles[pname] = _parse_robustness(
+            praw.get("robustness"), f"{where}.robustness", source, grids
+        )
         prof: dict[str, dict[str, Any]] = {}
         for gname, over in praw.items():
             if gname in PROFILE_KEYS:
@@ -310,12 +345,46 @@ def parse(raw: dict[str, Any], source: str = "experiments.toml") -> Experiments:
             _check_keys(over, PROFILE_GRID_KEYS, gwhere, source)
             prof[gname] = _parse_lists(over, gwhere, source, grids[gname].env)
         profiles[pname] = prof
-    exps = Experiments(source, grids, profiles, descriptions)
+    exps = Experiments(source, grids, profiles, descriptions, robust_base, robust_profiles)
     # Expand every grid under every profile now, so a bad value anywhere fails before any run.
     for pname in profiles:
         for gname in grids:
             exps.cells(gname, pname)
+            if grids[gname].env in ROBUST_DEFAULTS:
+                exps.robustness(gname, pname)
     return exps
+
+
+def _parse_robustness(
+    raw: Any, where: str, source: str, grids: dict[str, Grid]
+) -> dict[str, dict[str, Any]]:
+    """[robustness.<grid>] tables -> {grid: {key: checked value}} (RobustnessConfig checks
+    the values against the env when the sweep is resolved)."""
+    out: dict[str, dict[str, Any]] = {}
+    for gname, table in _table(raw, where, source).items():
+        gwhere = f"{where}.{gname}"
+        if gname not in grids:
+            raise GridError(source, gwhere, _unknown("grid", gname, grids))
+        if grids[gname].env not in ROBUST_DEFAULTS:
+            raise GridError(source, gwhere, f"env {grids[gname].env!r} has no robustness sweep")
+        table = _table(table, gwhere, source)
+        _check_keys(table, ROBUSTNESS_KEYS, gwhere, source)
+        vals: dict[str, Any] = {}
+        if "sweep" in table:
+            sweep = _table(table["sweep"], f"{gwhere}.sweep", source)
+            if not sweep:
+                raise GridError(source, f"{gwhere}.sweep", "must name at least one parameter")
+            vals["sweep"] = tuple(
+                (name, _coerce(v, tuple[float, ...], f"{gwhere}.sweep.{name}", source))
+                for name, v in sweep.items()
+            )
+        if "grid2d" in table:
+            vals["grid2d"] = _coerce(table["grid2d"], tuple[str, ...], f"{gwhere}.grid2d", source)
+        for key, hint in (("episodes", int), ("seed", int), ("claim_eps", float)):
+            if key in table:
+                vals[key] = _coerce(table[key], hint, f"{gwhere}.{key}", source)
+        out[gname] = vals
+    return out
 
 
 def _parse_grid(name: str, raw: Any, source: str) -> Grid:

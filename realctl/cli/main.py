@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import typer
 
-from realctl.cli import export, report, reproduce, run, status, ui
+from realctl.cli import export, report, reproduce, robustness, run, status, ui
 
 app = typer.Typer(
     name="realctl",
@@ -19,6 +19,7 @@ app.add_typer(report.app, name="report")
 app.command("export")(export.export)
 app.command("ui")(ui.ui)
 app.command("reproduce")(reproduce.reproduce)
+app.command("robustness")(robustness.robustness)
 
 
 def main() -> None:

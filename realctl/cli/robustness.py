@@ -1,0 +1,83 @@
+"""`realctl robustness`: evaluate the final policies of a grid under shifted physics."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+from mlflow.exceptions import MlflowException
+
+from realctl.cli.common import (
+    ConfigOpt,
+    GridOpt,
+    ProfileOpt,
+    TrackingOpt,
+    fail,
+    resolve_tracking_uri,
+)
+from realctl.cli.report import Band, BandOpt, OutOpt
+from realctl.grid import GridError, load
+
+
+def robustness(
+    grid: GridOpt,
+    profile: ProfileOpt = None,
+    config: ConfigOpt = None,
+    tracking_uri: TrackingOpt = None,
+    out: OutOpt = None,
+    band: BandOpt = Band.std,
+) -> None:
+    """Evaluate every FINISHED cell's final policy over the grid's sweep of physical parameters
+    ([robustness.<grid>] in experiments.toml), store the results on each cell's run, and write
+    the robustness figures, table and claims to --out (default figures/<profile>).
+
+    Resumes: a cell already evaluated on the same sweep is skipped; a changed sweep is stored
+    beside the old one.
+    """
+    from realctl.api import code_version
+    from realctl.report import collect as col
+    from realctl.report import robustness as rr
+    from realctl.reproduce import fmt_seconds
+    from realctl.robustness import robustness_pass, write_grid_report
+    from realctl.store import StoreError
+
+    profile = profile or "paper"
+    try:
+        exps = load(config)
+        rcfg = exps.robustness(grid, profile)
+    except GridError as err:
+        raise fail(str(err)) from None
+    uri = resolve_tracking_uri(tracking_uri)
+    version = code_version()
+    try:
+        col.check_store(uri)  # a missing sqlite file is an error, not a new empty store
+        import torch
+
+        torch.set_num_threads(1)
+        typer.echo(f"robustness {grid}/{profile}: evaluating FINISHED cells")
+        res = robustness_pass(exps, grid, profile, uri, echo=typer.echo, code_version=version)
+        typer.echo(
+            f"robustness {grid}/{profile} sweep {res.key}: {len(res.evaluated)} evaluated, "
+            f"{len(res.skipped)} already done, {len(res.unfinished)} cells not FINISHED; "
+            f"{fmt_seconds(res.seconds)} ({res.seconds:.1f} s)"
+        )
+        if not res.evaluated and not res.skipped:
+            raise fail(f"no FINISHED cells of {grid}/{profile} at {uri}; run the grid first")
+        rep = write_grid_report(
+            uri,
+            grid,
+            profile,
+            out or Path("figures") / profile,
+            rcfg,
+            band=band.value,
+            report_version=version,
+        )
+    except (col.ReportError, StoreError, MlflowException) as exc:
+        raise fail(str(exc).splitlines()[0] if str(exc) else type(exc).__name__) from None
+    if rep is None:  # pragma: no cover - the pass just stored results
+        raise fail("no results to report")
+    typer.echo(rr.markdown_table(rep.table))
+    typer.echo("")
+    typer.echo(rr.claims_markdown(rep.claims))
+    for path in rep.written:
+        typer.echo(f"wrote {path}")
