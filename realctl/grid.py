@@ -200,9 +200,7 @@ class Experiments:
     descriptions: dict[str, str]
     # [robustness.<grid>] and [profiles.<p>.robustness.<grid>]: checked values, by key
     robust_base: dict[str, dict[str, Any]] = dataclasses.field(default_factory=dict)
-    robust_profiles: dict[str, dict[str, dict[str, Any]]] = dataclasses.field(
-        default_factory=dict
-    )
+    robust_profiles: dict[str, dict[str, dict[str, Any]]] = dataclasses.field(default_factory=dict)
 
     def robustness(self, name: str, profile: str = "paper") -> RobustnessConfig:
         """The robustness sweep of grid `name` at `profile`: the env's defaults (issue 13),
@@ -217,9 +215,7 @@ class Experiments:
             return RobustnessConfig(env=g.env, **fields)
         except ConfigError as err:
             top = err.field.split(".")[0].split("[")[0]
-            where = (
-                f"profiles.{profile}.robustness.{name}" if top in over else f"robustness.{name}"
-            )
+            where = f"profiles.{profile}.robustness.{name}" if top in over else f"robustness.{name}"
             raise GridError(self.source, f"{where}.{err.field}", err.problem) from None
 
     def grid(self, name: str, profile: str = "paper") -> Grid:

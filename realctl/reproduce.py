@@ -27,6 +27,7 @@ from realctl.grid import Cell, Experiments, GridError
 from realctl.report import claims as claims_mod
 from realctl.report import collect as col
 from realctl.report import figures, markdown, provenance
+from realctl.report import robustness as robust_md
 from realctl.report import summary as summary_mod
 from realctl.report.plots import curve_label
 
@@ -369,6 +370,10 @@ def report_all(
     if fig3_entry is not None:
         entries.insert(1, fig3_entry)  # thesis order: fig2, fig3, cosine, fig4, fig5
 
+    robust = _robustness_reports(
+        tracking_uri, profile, out, list(data), config, band, settings, report_version, res
+    )
+
     frames = {g: d.frame for g, d in data.items()}
     res.summary = summary_mod.summarize(frames, band)
     res.claims = claims_mod.evaluate(frames, settings, missing=missing)
@@ -417,11 +422,54 @@ def report_all(
         claims=res.claims,
         claims_settings=settings,
         summary=res.summary,
+        robustness=robust_md.markdown_section(robust),
     )
     report = out / "REPORT.md"
     report.write_text(text)
     res.written.append(report)
     return res
+
+
+def _robustness_reports(
+    tracking_uri: str,
+    profile: str,
+    out: Path,
+    grids: Sequence[str],
+    config: Path | None,
+    band: str,
+    settings: claims_mod.Settings,
+    report_version: str,
+    res: AllOutcome,
+) -> list:
+    """Robustness figures and tables of the grids whose runs hold results on the configured
+    sweep (`realctl robustness`); grids without results are left out silently."""
+    from realctl.grid import load
+    from realctl.robustness import write_grid_report
+
+    try:
+        exps = load(config)
+    except GridError:
+        return []
+    reports = []
+    for grid in grids:
+        try:
+            rcfg = exps.robustness(grid, profile)
+        except GridError:  # a grid the file does not know, or an env without a sweep
+            continue
+        rep = write_grid_report(
+            tracking_uri,
+            grid,
+            profile,
+            out,
+            rcfg,
+            band=band,
+            settings=settings,
+            report_version=report_version,
+        )
+        if rep is not None:
+            res.written += rep.written
+            reports.append(rep)
+    return reports
 
 
 def _records(data: dict[str, GridData]) -> pd.DataFrame:
@@ -528,12 +576,36 @@ def reproduce(
         if summary.interrupted and summary.interrupted != "fail-fast":
             outcome.code = 130
             return outcome
+    run_robustness(exps, profile, grids, tracking_uri, echo, version)
     outcome.report = report_all(
         tracking_uri, profile, out, band=band, config=config, report_version=version
     )
     if outcome.failed:
         outcome.code = 1
     return outcome
+
+
+def run_robustness(
+    exps: Experiments,
+    profile: str,
+    grids: Sequence[str],
+    tracking_uri: str,
+    echo: Callable[[str], None] = print,
+    version: str = "",
+) -> None:
+    """`realctl robustness` for every grid with a sweep (cells already evaluated are skipped)."""
+    from realctl.robustness import robustness_pass
+
+    for grid in grids:
+        try:
+            exps.robustness(grid, profile)
+        except GridError:  # an env without a sweep
+            continue
+        r = robustness_pass(exps, grid, profile, tracking_uri, echo=echo, code_version=version)
+        echo(
+            f"robustness {grid}/{profile} sweep {r.key}: {len(r.evaluated)} evaluated, "
+            f"{len(r.skipped)} already done in {fmt_seconds(r.seconds)}"
+        )
 
 
 def replace_settings(settings: claims_mod.Settings, **changes: Any) -> claims_mod.Settings:

@@ -148,7 +148,7 @@ def store_result(c, run_id: str, key: str, rcfg: RobustnessConfig, result, extra
         path.write_text(json.dumps(doc, indent=1))
         store.retry(lambda: c.log_artifact(run_id, str(path), ARTIFACT_DIR))
     spec = json.dumps(sweep_spec(rcfg), sort_keys=True, separators=(",", ":"))
-    tag = RunTag(done_tag(key), spec[: 8000])
+    tag = RunTag(done_tag(key), spec[:8000])
     store.retry(lambda: c.log_batch(run_id, tags=[tag]))
 
 

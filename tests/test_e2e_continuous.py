@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 import torch
 from typer.testing import CliRunner
@@ -50,3 +52,37 @@ def test_fig4_fig5_draw(cont_store, fig):
     assert res.exit_code == 0, res.output
     assert (out / f"{fig}.png").stat().st_size > 1000
     assert len((out / f"{fig}.csv").read_text().splitlines()) > 1
+
+
+@pytest.mark.parametrize("grid", ["cartpole", "pendulum"])
+def test_robustness_evaluates_the_stored_policies(cont_store, grid):
+    import json
+
+    from realctl.grid import load
+    from realctl.robustness import artifact_name, done_tag, sweep_key
+
+    folder, uri = cont_store
+    out = folder / "robust"
+    c = store.client(uri)
+    exp = c.get_experiment_by_name(schema.experiment_name(grid, "smoke"))
+    ends = {r.info.run_id: r.info.end_time for r in store.search_cell_runs(c, exp.experiment_id)}
+    args = ["robustness", "--grid", grid, "--profile", "smoke", "--tracking-uri", uri]
+    res = cli.invoke(app, [*args, "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    assert "10 evaluated" in res.output
+    rcfg = load().robustness(grid, "smoke")
+    key = sweep_key(rcfg)
+    runs = store.search_cell_runs(c, exp.experiment_id)
+    assert {r.info.run_id: r.info.end_time for r in runs} == ends
+    assert all(r.info.status == "FINISHED" and done_tag(key) in r.data.tags for r in runs)
+    path = c.download_artifacts(runs[0].info.run_id, artifact_name(key), dst_path=str(folder))
+    doc = json.loads(Path(path).read_text())
+    n_2d = 6 if grid == "cartpole" else 0  # smoke: 3 x 2 length x masspole; pendulum none
+    assert len(doc["points"]) == 1 + sum(len(v) for _, v in rcfg.sweep) + n_2d
+    assert all(p["episodes"] == rcfg.episodes for p in doc["points"])
+    if grid == "cartpole":
+        assert all(1 <= p["mean"] <= 500 for p in doc["points"])
+        assert (out / "robust_cartpole_2d.png").stat().st_size > 1000
+    else:
+        assert all(-200 * 17 <= p["mean"] <= 0 for p in doc["points"])
+        assert not (out / "robust_pendulum_2d.png").exists()

@@ -133,3 +133,85 @@ def test_report_all_claims_summary_on_the_smoke_store(smoke_store):
         assert row.n_seeds == len(values) == 2
         assert row["mean"] == pytest.approx(values.mean())
         assert row["hi"] - row["mean"] == pytest.approx(values.std(ddof=1))
+
+
+def test_robustness_on_finished_runs_resumes_adds_sweeps_exports_and_reports(smoke_store):
+    """`realctl robustness` end to end: stored on each FINISHED run without touching its status,
+    skipped the second time, a new sweep added beside the first, in export and REPORT.md."""
+    import pandas as pd
+
+    from real import robustness as rb
+    from realctl.grid import load
+    from realctl.robustness import done_tag, metric_name, sweep_key
+
+    uri = f"sqlite:///{smoke_store / 'mlflow.db'}"
+    c, runs = _runs(smoke_store)
+    before = {r.info.run_id: (r.info.status, r.info.end_time) for r in runs}
+    out = smoke_store / "robust"
+    args = ["robustness", "--grid", "frozenlake", "--profile", "smoke", "--tracking-uri", uri]
+    res = cli.invoke(app, [*args, "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    assert "10 evaluated, 0 already done" in res.output
+    assert "| Model-based baseline | 2 |" in res.output
+    for ext in ("png", "pdf", "csv", "provenance.json"):
+        assert (out / f"robust_frozenlake.{ext}").stat().st_size > 0
+    assert not (out / "robust_frozenlake_2d.png").exists()  # FrozenLake sweeps are 1-D
+
+    exps = load()  # the packaged experiments.toml, as the CLI used
+    rcfg = exps.robustness("frozenlake", "smoke")
+    key = sweep_key(rcfg)
+    c, runs = _runs(smoke_store)
+    assert {r.info.run_id: (r.info.status, r.info.end_time) for r in runs} == before
+    cells = {cell.key: cell for cell in exps.cells("frozenlake", "smoke")}
+    for r in runs:
+        assert done_tag(key) in r.data.tags
+        hist = c.get_metric_history(r.info.run_id, metric_name(key, "success_rate"))
+        assert sorted(m.step for m in hist) == list(range(len(rcfg.values("success_rate"))))
+    # The stored nominal value is the exact success of the run's own final Q table.
+    r = runs[0]
+    with open(c.download_artifacts(r.info.run_id, schema.FROZENLAKE_ARTIFACT), "rb") as fh:
+        z = np.load(io.BytesIO(fh.read()))
+        q = np.array(z["q_main"])
+    cfg = cells[r.data.tags[schema.TAG_CELL]].config
+    from real.envs import frozenlake_facts
+
+    facts = frozenlake_facts(cfg)
+    exact = rb.robust_policy_values(
+        rb.greedy_policy(q), rb.frozenlake_table(cfg, cfg.slip_success), facts.terminal,
+        facts.reward, 100,
+    )[facts.start]  # fmt: skip
+    (nominal,) = c.get_metric_history(r.info.run_id, metric_name(key, "nominal"))
+    assert nominal.value == pytest.approx(exact)
+
+    res = cli.invoke(app, [*args, "--out", str(out)])
+    assert res.exit_code == 0 and "0 evaluated, 10 already done" in res.output
+
+    # A different sweep is stored beside the first one.
+    cfg2 = smoke_store / "other.toml"
+    from realctl.grid import packaged_config
+
+    cfg2.write_text(
+        packaged_config().read_text()
+        + "\n[profiles.smoke.robustness.frozenlake]\nsweep = { success_rate = [0.5, 1.0] }\n"
+    )
+    res = cli.invoke(app, [*args, "--config", str(cfg2), "--out", str(smoke_store / "r2")])
+    assert res.exit_code == 0 and "10 evaluated" in res.output, res.output
+    key2 = sweep_key(load(cfg2).robustness("frozenlake", "smoke"))
+    c, runs = _runs(smoke_store)
+    assert all(done_tag(key) in r.data.tags and done_tag(key2) in r.data.tags for r in runs)
+    assert all(r.info.status == "FINISHED" for r in runs)
+
+    # export has the robustness metrics; report all has the section, figure and table.
+    res = cli.invoke(app, ["export", "--grid", "frozenlake", "--profile", "smoke",
+                           "--tracking-uri", uri, "--out", str(smoke_store / "e.csv")])  # fmt: skip
+    assert res.exit_code == 0, res.output
+    df = pd.read_csv(smoke_store / "e.csv")
+    assert (df.metric == metric_name(key, "worst")).sum() == 10
+    allout = smoke_store / "all_robust"
+    res = cli.invoke(app, ["report", "all", "--profile", "smoke", "--tracking-uri", uri,
+                           "--out", str(allout)])  # fmt: skip
+    assert res.exit_code == 0, res.output
+    text = (allout / "REPORT.md").read_text()
+    assert "## Robustness" in text and "![robust_frozenlake](robust_frozenlake.png)" in text
+    assert "more robust than the model-based baseline on FrozenLake (worst case)" in text
+    assert (allout / "robust_frozenlake_table.csv").exists()

@@ -7,8 +7,10 @@ Layout (`render`):
 3. ``## Figures``: per figure its caption, the image (PNG, links to PDF/CSV/provenance), the runs
    and code versions it used, and its warnings (missing seeds, mixed code versions); then the
    figures and grids that were skipped and why.
-4. ``## Summary``: final return and AUC per grid and instance.
-5. ``## Settings``: per grid the runs found (seeds, instances, code versions) and every param the
+4. ``## Robustness`` (only when `realctl robustness` results exist): per grid the robustness
+   table, its claims and figures (`realctl.report.robustness.markdown_section`).
+5. ``## Summary``: final return and AUC per grid and instance.
+6. ``## Settings``: per grid the runs found (seeds, instances, code versions) and every param the
    grid's runs share, i.e. the settings actually used (read from the runs, not the config file).
 
 Pure: returns a string; `realctl.reproduce.report_all` writes it.
@@ -66,6 +68,7 @@ def render(
     claims_settings: claims_mod.Settings,
     summary: pd.DataFrame | None,
     generated: str | None = None,
+    robustness: str = "",
 ) -> str:
     generated = generated or _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M UTC")
     L: list[str] = []
@@ -112,6 +115,10 @@ def render(
         L.append("Skipped:")
         L.append("")
         L.extend(f"- {n}" for n in notes)
+        L.append("")
+
+    if robustness:  # `realctl.report.robustness.markdown_section`, when results exist
+        L.append(robustness)
         L.append("")
 
     L.append("## Summary")

@@ -84,7 +84,9 @@ def table(res: Results) -> pd.DataFrame:
 
 
 def _pm(mean: float, sd: float) -> str:
-    return f"{mean:.4g}" if math.isnan(sd) else f"{mean:.4g} ± {sd:.2g}"
+    if math.isnan(sd):
+        return f"{mean:.4g}"
+    return f"{mean:.4g} ± {0.0 if sd < 1e-12 else sd:.2g}"  # rounding noise of equal values: 0
 
 
 def markdown_table(tab: pd.DataFrame) -> str:
@@ -358,9 +360,7 @@ def markdown_section(reports: Sequence) -> str:
     for rep in reports:
         r = rep.rcfg
         env = ENV_TITLES.get(r.env, rep.grid)
-        sweep = "; ".join(
-            f"`{k}` {', '.join(f'{v:.4g}' for v in vals)}" for k, vals in r.sweep
-        )
+        sweep = "; ".join(f"`{k}` {', '.join(f'{v:.4g}' for v in vals)}" for k, vals in r.sweep)
         grid2d = f"; 2-D grid `{r.grid2d[0]}` × `{r.grid2d[1]}`" if r.grid2d else ""
         eps = "exact" if r.env == "frozenlake" else f"{r.episodes} episodes a point"
         L += [f"### {env} (`{rep.grid}`)", "", f"Sweep `{rep.key}`: {sweep}{grid2d}; {eps}.", ""]
