@@ -351,6 +351,7 @@ def write_grid_report(
         return None
     records = col.run_records(tracking_uri, grid, profile)
     by_curve = provenance.curve_runs(res.runs)
+    provenance.check_one_config(records, by_curve)  # one curve = one config, as for every figure
     prov_kw = dict(
         grid=grid,
         profile=profile,
