@@ -19,7 +19,6 @@ Evaluation runs in this process, one cell after another (one torch thread).
 
 from __future__ import annotations
 
-import dataclasses
 import hashlib
 import io
 import json
@@ -297,10 +296,6 @@ def load_results(tracking_uri: str, grid: str, profile: str, rcfg: RobustnessCon
         runs = runs.astype({"eps": float, "seed": "int64"})
         points = points.astype({"eps": float, "seed": "int64"})
     return Results(grid, profile, key, rcfg, points, runs, nominal)
-
-
-def with_claim_eps(rcfg: RobustnessConfig, claim_eps: float | None) -> RobustnessConfig:
-    return rcfg if claim_eps is None else dataclasses.replace(rcfg, claim_eps=claim_eps)
 
 
 # -------------------------------------------------------------------------------- outputs

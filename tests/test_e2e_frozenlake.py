@@ -185,6 +185,13 @@ def test_robustness_on_finished_runs_resumes_adds_sweeps_exports_and_reports(smo
 
     res = cli.invoke(app, [*args, "--out", str(out)])
     assert res.exit_code == 0 and "0 evaluated, 10 already done" in res.output
+    # `realctl reproduce` runs the same pass after its grids (here: nothing left to do).
+    from realctl.reproduce import run_robustness
+
+    lines: list[str] = []
+    run_robustness(exps, "smoke", ["frozenlake"], uri, echo=lines.append)
+    assert len(lines) == 1
+    assert lines[0].startswith(f"robustness frozenlake/smoke sweep {key}: 0 evaluated, 10 already")
 
     # A different sweep is stored beside the first one.
     cfg2 = smoke_store / "other.toml"
