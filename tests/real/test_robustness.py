@@ -136,7 +136,7 @@ def test_frozenlake_exact_success_matches_sampled_gymnasium(rate):
         success_rate=rate,
         max_episode_steps=100,
     )
-    n, wins = 1500, 0.0
+    n, wins = (1500 if rate < 1 else 100), 0.0  # no slip: deterministic, a few suffice
     obs, _ = env.reset(seed=0)
     for _ in range(n):
         done = False
