@@ -14,6 +14,7 @@ Variant = Literal["real", "mean"]
 VARIANTS: tuple[str, ...] = ("real", "mean")
 
 THESIS_MAP: tuple[str, ...] = ("SFFF", "FFHF", "FFFF", "FHFG")
+MODELS: tuple[str, ...] = ("deterministic", "gaussian")  # ContinuousConfig.model
 
 
 class ConfigError(ValueError):
@@ -108,6 +109,9 @@ class FrozenLakeConfig:
     slip_success: float = 0.6  # gymnasium FrozenLake-v1 success_rate
     map: tuple[str, ...] = THESIS_MAP
     snapshot_samples: tuple[int, ...] = (900,)  # extra Q/model snapshots (fig3)
+    # Not in the thesis (its future work: diverse members): each member fits its own bootstrap
+    # resample of the buffer, redrawn at every fit (real/models/categorical.py).
+    bootstrap: bool = False
 
     def __post_init__(self) -> None:
         _check_common(self)
@@ -160,11 +164,19 @@ class ContinuousConfig:
     model_residual: bool = True
     imagine_parallel: int = 0  # imagined rollouts stepped together; 0 = imagined_steps // horizon
     log_timing: bool = True  # log time/<phase> seconds each iteration
+    # Not in the thesis (its future work): "gaussian" members predict a mean and a log-variance
+    # per state dim (PETS-style, real/models/gaussian.py) and imagination samples s' from the
+    # chosen member; "deterministic" is the thesis's MSE ensemble.
+    model: Literal["deterministic", "gaussian"] = "deterministic"
+    # Each member fits its own bootstrap resample of the buffer, redrawn at every fit.
+    bootstrap: bool = False
 
     def __post_init__(self) -> None:
         _check_common(self)
         if self.env not in ("cartpole", "pendulum"):
             raise ConfigError("env", f"must be cartpole or pendulum, got {self.env!r}")
+        if self.model not in MODELS:
+            raise ConfigError("model", f"must be one of {', '.join(MODELS)}, got {self.model!r}")
 
 
 CellConfig = FrozenLakeConfig | ContinuousConfig

@@ -20,6 +20,10 @@ Metrics, all at step = real samples before the iteration:
   the ensemble-mean model (baseline).
 - ``model/cosine``: cosine similarity of each member's p(.|s,a) to the true one, averaged over
   non-terminal (s, a) and members.
+- ``model/disagreement`` (every member pair's Jensen-Shannon divergence, bits, over non-terminal
+  (s, a)) and, REAL only, ``adversary/picks_worst`` / ``adversary/picks_worst_random`` (how often
+  the greedy / a random adversary picks the member worst for the main player):
+  real/diagnostics.py. NaN values are not logged.
 - ``model/loss`` and ``adversary/choice_0..N-1`` describe the preceding iteration's fit and
   imagination, so they start at step 100: there is no fit or imagination before step 0. The
   choice keys (fraction of imagined transitions carried out by each member) are logged only for
@@ -37,6 +41,7 @@ import io
 import numpy as np
 
 from real.config import FrozenLakeConfig
+from real.diagnostics import js_disagreement, tabular_picks_worst
 from real.envs import frozenlake_facts, frozenlake_true_probs, make_frozenlake
 from real.models.categorical import CategoricalEnsemble
 from real.planners.q_learning import choose_action, greedy_return, q_learning_episodes
@@ -135,8 +140,16 @@ def run_frozenlake(cfg: FrozenLakeConfig, sink: MetricsSink, rngs: Rngs) -> None
             ),
             "eval/learned_return": learned,
             "model/cosine": mean_cosine(model_probs, true_probs, facts.terminal),
+            "model/disagreement": js_disagreement(model_probs, facts.terminal),
             **after_iter,
         }
+        if adversarial:  # real/diagnostics.py; draws no random numbers
+            worst, worst_random = tabular_picks_worst(
+                q_main, q_adv, model_probs, facts.terminal, facts.reward, cfg.gamma
+            )
+            if np.isfinite(worst):  # NaN: no (s, a) where the members' values differ
+                metrics["adversary/picks_worst"] = worst
+                metrics["adversary/picks_worst_random"] = worst_random
         sink.log_metrics(metrics, step=samples)
         if samples in snapshots:
             sink.log_artifact(f"frozenlake_{samples}.npz", artifact(samples))
@@ -151,7 +164,14 @@ def run_frozenlake(cfg: FrozenLakeConfig, sink: MetricsSink, rngs: Rngs) -> None
         buf = np.concatenate([buf, rows])[-cfg.buffer_size :]
 
         # -- 3. refit the ensemble on the buffer
-        loss = model.fit(buf[:, 0], buf[:, 1], buf[:, 2], cfg.model_epochs, cfg.model_batch)
+        loss = model.fit(
+            buf[:, 0],
+            buf[:, 1],
+            buf[:, 2],
+            cfg.model_epochs,
+            cfg.model_batch,
+            bootstrap=cfg.bootstrap,
+        )
         model_probs = model.probs()
 
         # -- 4. imagination: buffer start states with probability delta, else S

@@ -108,7 +108,10 @@ SCHEMA1_FIELDS: dict[str, frozenset[str]] = {
         ]
     ),
 }
-ADDED_FIELDS: dict[str, dict[str, Any]] = {"frozenlake": {}, "continuous": {}}
+ADDED_FIELDS: dict[str, dict[str, Any]] = {
+    "frozenlake": {"bootstrap": False},
+    "continuous": {"model": "deterministic", "bootstrap": False},
+}
 DEVICES = ("cpu", "cuda", "auto")
 
 

@@ -28,7 +28,7 @@ import torch
 from numba import njit
 from torch.nn import functional as F
 
-from real.models.ensemble import EnsembleLinear, EnsembleMLP
+from real.models.ensemble import EnsembleLinear, EnsembleMLP, bootstrap_indices
 
 
 @njit(cache=True)
@@ -43,8 +43,9 @@ def _batch_counts(
     """Shuffle the data for every (epoch, member) and count each minibatch's transitions.
 
     u (epochs, E, n) uniforms drive one Fisher-Yates shuffle per (epoch, member); minibatch b is
-    positions [b * batch_size, (b + 1) * batch_size) of that order. sa (n,) = s * A + a and
-    s_next (n,) are the data. Fills counts (epochs, n_batches, E, S*A, S) float32 with each
+    positions [b * batch_size, (b + 1) * batch_size) of that order. sa (E, n) = s * A + a and
+    s_next (E, n) are each member's data (the same rows for every member unless bootstrapped).
+    Fills counts (epochs, n_batches, E, S*A, S) float32 with each
     batch's (s, a, s') counts divided by the batch size, and n_sa (..., S*A, 1) with their sums
     over s'. Both are overwritten (the caller reuses them across fits: no page faults).
     """
@@ -66,8 +67,8 @@ def _batch_counts(
                 size = min(batch_size, n - b * batch_size)
                 k = perm[pos]
                 w = np.float32(1.0 / size)
-                counts[ep, b, m, sa[k], s_next[k]] += w
-                n_sa[ep, b, m, sa[k], 0] += w
+                counts[ep, b, m, sa[m, k], s_next[m, k]] += w
+                n_sa[ep, b, m, sa[m, k], 0] += w
 
 
 class CategoricalEnsemble:
@@ -123,6 +124,7 @@ class CategoricalEnsemble:
         # Transposed views of the weights: they follow the in-place updates of the flat buffer.
         self._w_t = [lin.weight.transpose(1, 2) for lin in self._linears]
         self._fit_key: tuple[int, int, int] | None = None
+        self.last_bootstrap: np.ndarray | None = None  # (E, n) indices of the last fit, if any
 
     def _fit_buffers(self, epochs: int, n: int, batch_size: int) -> None:
         """(Re)allocate the fit's uniforms and batch counts for this size, with one view per
@@ -195,21 +197,40 @@ class CategoricalEnsemble:
         s_next: np.ndarray,
         epochs: int,
         batch_size: int,
+        *,
+        bootstrap: bool = False,
     ) -> float:
         """Cross-entropy fit on transitions s, a, s_next (each (n,) int); returns the mean CE.
 
-        Every member sees all n transitions each epoch, in its own shuffled order (a permutation
-        drawn from the generator, not a bootstrap), in minibatches of `batch_size` (the last one
-        smaller); one Adam step per minibatch on each member's mean CE. The returned value is the
-        CE of the fitted models on the whole data, averaged over members.
+        Every member sees n transitions each epoch, in its own shuffled order (a permutation
+        drawn from the generator), in minibatches of `batch_size` (the last one smaller); one
+        Adam step per minibatch on each member's mean CE. Without `bootstrap` (the thesis) the
+        n transitions are the data itself; with it, each member's are its own bootstrap
+        resample of the data (`bootstrap_indices`, drawn from the generator before the shuffles
+        and kept in `last_bootstrap`). The returned value is the CE of the fitted models on the
+        whole data, averaged over members.
         """
-        sa = self._sa(s, a).numpy()
-        self._fit_buffers(epochs, len(sa), batch_size)
+        sa_flat = self._sa(s, a).numpy()
+        n = len(sa_flat)
+        self._fit_buffers(epochs, n, batch_size)
+        s_next = np.asarray(s_next, dtype=np.int64)
+        if bootstrap:
+            idx = bootstrap_indices(self.n_members, n, self.generator).numpy()  # (E, n)
+            self.last_bootstrap = idx
+            sa, nxt = sa_flat[idx], s_next[idx]
+        else:
+            self.last_bootstrap = None
+            sa = np.broadcast_to(sa_flat, (self.n_members, n))
+            nxt = np.broadcast_to(s_next, (self.n_members, n))
         # Uniforms for one shuffle per (epoch, member), from the torch generator.
         torch.rand(self._u.shape, dtype=torch.float64, generator=self.generator, out=self._u)
-        s_next = np.asarray(s_next, dtype=np.int64)
         _batch_counts(
-            self._u.numpy(), sa, s_next, batch_size, self._counts.numpy(), self._n_sa.numpy()
+            self._u.numpy(),
+            np.ascontiguousarray(sa),
+            np.ascontiguousarray(nxt),
+            batch_size,
+            self._counts.numpy(),
+            self._n_sa.numpy(),
         )
         for counts, n_sa in self._batches:  # epoch-major, as drawn
             self._step(counts, n_sa)

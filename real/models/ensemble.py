@@ -71,3 +71,13 @@ class EnsembleMLP(nn.Module):
         """
         out = self.forward(x.unsqueeze(0).expand(self.n_members, -1, -1))  # (E, B, out)
         return out[member, torch.arange(x.shape[0], device=x.device)]
+
+
+def bootstrap_indices(n_members: int, n: int, generator: torch.Generator) -> torch.Tensor:
+    """One bootstrap resample of n data rows per member: (E, n) long, drawn with replacement.
+
+    Row m holds the data indices member m trains on (each index appears ~Poisson(1) times;
+    ~37% of the rows are left out of any one member). Drawn from `generator`, so a seed gives
+    the same resample; a fit without bootstrap draws nothing, keeping its random stream.
+    """
+    return torch.randint(0, n, (n_members, n), generator=generator)

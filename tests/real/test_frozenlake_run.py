@@ -18,7 +18,8 @@ TINY = dict(
     eval_episodes=20,
     snapshot_samples=(100,),
 )
-EVERY_POINT = ("eval/return", "eval/learned_return", "model/cosine")
+EVERY_POINT = ("eval/return", "eval/learned_return", "model/cosine", "model/disagreement")
+ADVERSARY_EVERY_POINT = ("adversary/picks_worst", "adversary/picks_worst_random")
 AFTER_FIRST = ("model/loss", "adversary/choice_0", "adversary/choice_1", "adversary/choice_2")
 
 
@@ -35,8 +36,8 @@ def _npz(data: bytes) -> dict[str, np.ndarray]:
 
 def test_real_logs_keys_steps_and_artifacts() -> None:
     sink = _run(0, eps=0.3)
-    assert set(sink.metrics) == set(EVERY_POINT) | set(AFTER_FIRST)
-    for key in EVERY_POINT:
+    assert set(sink.metrics) == set(EVERY_POINT) | set(AFTER_FIRST) | set(ADVERSARY_EVERY_POINT)
+    for key in EVERY_POINT + ADVERSARY_EVERY_POINT:
         assert [s for s, _ in sink.metrics[key]] == [0, 100, 200]
     for key in AFTER_FIRST:
         assert [s for s, _ in sink.metrics[key]] == [100, 200]
@@ -45,6 +46,10 @@ def test_real_logs_keys_steps_and_artifacts() -> None:
     for key in ("eval/return", "eval/learned_return"):
         assert all(0.0 <= v <= 1.0 for v in sink.curve(key))
     assert all(-1.0 <= v <= 1.0 for v in sink.curve("model/cosine"))
+    for key in ("model/disagreement", *ADVERSARY_EVERY_POINT):
+        assert all(0.0 <= v <= 1.0 for v in sink.curve(key)), key
+    # Before any imagination q_adv is all zeros: the greedy pick is a random one.
+    assert sink.curve("adversary/picks_worst")[0] == sink.curve("adversary/picks_worst_random")[0]
     choices = np.array([sink.curve(f"adversary/choice_{m}") for m in range(3)])
     np.testing.assert_allclose(choices.sum(0), 1.0)
     assert sink.iterations == [(1, 3), (2, 3), (3, 3)]
@@ -73,3 +78,12 @@ def test_same_seed_same_curves_other_seed_other_curves() -> None:
     assert a.metrics == b.metrics
     assert a.artifacts == b.artifacts
     assert a.metrics != c.metrics
+
+
+def test_bootstrap_option_runs_and_changes_the_fit() -> None:
+    plain, boot, boot2 = _run(3), _run(3, bootstrap=True), _run(3, bootstrap=True)
+    assert set(boot.metrics) == set(plain.metrics)
+    assert boot.metrics == boot2.metrics  # the resample comes from the seeded generator
+    assert boot.curve("model/loss") != plain.curve("model/loss")
+    # Same initial models: the first point is before any fit.
+    assert boot.curve("model/disagreement")[0] == plain.curve("model/disagreement")[0]

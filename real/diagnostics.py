@@ -1,0 +1,124 @@
+"""What the ensemble and the adversary do: disagreement and "does the adversary pick the worst".
+
+Not in the thesis; its future work asks for members that differ "in meaningful ways" so the
+adversary has real choices. These numbers say how much the members differ and whether the
+adversary uses that. All functions are pure (arrays in, floats out) and draw no random numbers,
+so logging them leaves a run's random stream, and so its results, unchanged.
+
+Definitions (logged every iteration):
+
+- ``model/disagreement``, FrozenLake: the Jensen-Shannon divergence between two members'
+  p(.|s,a), in bits (0 = equal, 1 = disjoint supports), averaged over member pairs and
+  non-terminal (s, a) (`js_disagreement`). CartPole/Pendulum: the std over members (ddof 0) of
+  the predicted next state (Gaussian members: of their means), divided by the std of the
+  model's training target per dimension (the standardised units the net is trained in),
+  averaged over dimensions and buffer states (`prediction_spread`).
+- ``adversary/picks_worst``: over a set of decision points (FrozenLake: every non-terminal
+  (s, a); continuous: the imagined (s, a) of the iteration), the fraction at which the
+  adversary's greedy pick is a member worst for the main player (`pick_worst_rate`). A greedy
+  pick with tied scores is uniform over the tied members and counts fractionally, as the
+  adversary's random tie-breaking does; several members tied for worst all count as worst.
+  Points where every member is equally bad are left out: no pick matters there.
+  ``adversary/picks_worst_random`` is the same rate for a uniformly random pick, computed the
+  same way (1/N when one member is worst everywhere): the level an adversary without
+  information reaches.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+WORST_TOL = 1e-9  # values within this of the minimum count as tied for worst
+
+
+def js_disagreement(model_probs: np.ndarray, terminal: np.ndarray) -> float:
+    """Mean pairwise Jensen-Shannon divergence (bits) between the members' p(.|s,a).
+
+    model_probs (N, S, A, S) rows summing to 1, terminal (S,) bool; averaged over the N(N-1)/2
+    member pairs and the (s, a) with s not terminal. 0.0 for a single member.
+    """
+    p = np.asarray(model_probs, dtype=np.float64)[:, ~np.asarray(terminal, dtype=bool)]
+    n = p.shape[0]
+    if n < 2:
+        return 0.0
+
+    def entropy(q: np.ndarray) -> np.ndarray:
+        return -(q * np.log2(np.where(q > 0, q, 1.0))).sum(-1)
+
+    values = []
+    for i in range(n):
+        for j in range(i + 1, n):
+            m = 0.5 * (p[i] + p[j])
+            values.append(entropy(m) - 0.5 * (entropy(p[i]) + entropy(p[j])))
+    return float(np.clip(np.mean(values), 0.0, 1.0))
+
+
+def greedy_pick_probs(scores: np.ndarray) -> np.ndarray:
+    """scores (P, N) -> (P, N): probability of each member under argmax with uniform ties."""
+    scores = np.asarray(scores, dtype=np.float64)
+    best = scores == scores.max(-1, keepdims=True)
+    return best / best.sum(-1, keepdims=True)
+
+
+def pick_worst_rate(pick_probs: np.ndarray, values: np.ndarray) -> float:
+    """Fraction of decision points where the pick is a member worst for the main player.
+
+    pick_probs (P, N): the adversary's probability of picking each member at each point;
+    values (P, N): the main player's value of each member's outcome (lower is worse for it).
+    Points whose members are all tied are left out; NaN if none is left.
+    """
+    values = np.asarray(values, dtype=np.float64)
+    lo = values.min(-1, keepdims=True)
+    worst = values <= lo + WORST_TOL  # (P, N)
+    matters = ~worst.all(-1)
+    if not matters.any():
+        return float("nan")
+    hit = (np.asarray(pick_probs, dtype=np.float64) * worst).sum(-1)
+    return float(hit[matters].mean())
+
+
+def tabular_member_values(
+    q_main: np.ndarray,
+    model_probs: np.ndarray,
+    terminal: np.ndarray,
+    reward: np.ndarray,
+    gamma: float,
+) -> np.ndarray:
+    """The main player's expected one-step value under each member: (S, A, N).
+
+    E_{s' ~ p_m(.|s,a)} [r(s') + gamma * V(s')], V(s') = max_b q_main[s', b], 0 at terminal s'.
+    """
+    terminal = np.asarray(terminal, dtype=bool)
+    v = np.where(terminal, 0.0, np.asarray(q_main, dtype=np.float64).max(-1))
+    target = np.asarray(reward, dtype=np.float64) + gamma * v  # (S,)
+    return np.einsum("nsat,t->san", np.asarray(model_probs, dtype=np.float64), target)
+
+
+def tabular_picks_worst(
+    q_main: np.ndarray,
+    q_adv: np.ndarray,
+    model_probs: np.ndarray,
+    terminal: np.ndarray,
+    reward: np.ndarray,
+    gamma: float,
+) -> tuple[float, float]:
+    """FrozenLake (adversary/picks_worst, adversary/picks_worst_random) over non-terminal (s, a).
+
+    q_main (S, A), q_adv (S, A, N) (the greedy adversary takes its argmax), model_probs
+    (N, S, A, S), terminal (S,) bool, reward (S,). The worst member at (s, a) is the one whose
+    p(.|s,a) gives the lowest `tabular_member_values`.
+    """
+    keep = ~np.asarray(terminal, dtype=bool)
+    values = tabular_member_values(q_main, model_probs, terminal, reward, gamma)[keep]
+    n = values.shape[-1]
+    values = values.reshape(-1, n)
+    greedy = greedy_pick_probs(np.asarray(q_adv)[keep].reshape(-1, n))
+    uniform = np.full_like(greedy, 1.0 / n)
+    return pick_worst_rate(greedy, values), pick_worst_rate(uniform, values)
+
+
+def prediction_spread(means: np.ndarray, scale: np.ndarray) -> float:
+    """Continuous ``model/disagreement``: means (E, B, o) members' predictions, scale (o,) the
+    target std -> mean over rows and dims of std over members (ddof 0) / scale."""
+    means = np.asarray(means, dtype=np.float64)
+    return float((means.std(0) / np.asarray(scale, dtype=np.float64)).mean())

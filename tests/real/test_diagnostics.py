@@ -1,0 +1,115 @@
+"""real.diagnostics: disagreement and picks-worst on hand-made cases; bootstrap indices."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import torch
+
+from real.diagnostics import (
+    greedy_pick_probs,
+    js_disagreement,
+    pick_worst_rate,
+    prediction_spread,
+    tabular_member_values,
+    tabular_picks_worst,
+)
+from real.models.categorical import CategoricalEnsemble
+from real.models.ensemble import bootstrap_indices
+
+
+def _table(rows: list[list[float]]) -> np.ndarray:
+    """Members' next-state distributions at one (s, a): (N, 1, 1, S)."""
+    return np.asarray(rows, dtype=float)[:, None, None, :]
+
+
+def test_js_disagreement_known_values() -> None:
+    terminal = np.array([False, True])  # shape (S,) for S = 2; only s = 0 counts
+    same = np.broadcast_to(_table([[0.3, 0.7]] * 3), (3, 2, 1, 2)).copy()
+    assert js_disagreement(same, terminal) == 0.0
+    disjoint = np.broadcast_to(_table([[1.0, 0.0], [0.0, 1.0]]), (2, 2, 1, 2)).copy()
+    assert math.isclose(js_disagreement(disjoint, terminal), 1.0)  # bits: disjoint = 1
+    # JSD((1, 0), (0.5, 0.5)) = H(0.75, 0.25) - 0.5 * H(0.5, 0.5), in bits.
+    half = np.broadcast_to(_table([[1.0, 0.0], [0.5, 0.5]]), (2, 2, 1, 2)).copy()
+    h = -(0.75 * math.log2(0.75) + 0.25 * math.log2(0.25))
+    assert math.isclose(js_disagreement(half, terminal), h - 0.5)
+    # Terminal rows do not count: make the terminal state's rows disagree completely.
+    mixed = same[:2].copy()
+    mixed[0, 1, 0] = (1.0, 0.0)
+    mixed[1, 1, 0] = (0.0, 1.0)
+    assert js_disagreement(mixed, terminal) == 0.0
+
+
+def test_pick_worst_rate_counts_ties_fractionally_and_skips_all_tied_points() -> None:
+    values = np.array([[0.1, 0.5, 0.9], [0.2, 0.2, 0.9], [0.4, 0.4, 0.4]])
+    greedy = greedy_pick_probs(np.array([[0.0, -1.0, -2.0], [0.0, 0.0, 0.0], [1.0, 0.0, 0.0]]))
+    np.testing.assert_allclose(greedy[1], [1 / 3, 1 / 3, 1 / 3])
+    # point 0: picks member 0, the worst -> 1; point 1: 2 of 3 tied picks are worst -> 2/3;
+    # point 2: every member tied -> left out.
+    assert math.isclose(pick_worst_rate(greedy, values), (1 + 2 / 3) / 2)
+    uniform = np.full((3, 3), 1 / 3)
+    assert math.isclose(pick_worst_rate(uniform, values), (1 / 3 + 2 / 3) / 2)
+    assert math.isnan(pick_worst_rate(uniform[2:], values[2:]))
+
+
+def test_tabular_picks_worst_on_a_two_state_chain() -> None:
+    # S = {0: start, 1: goal (terminal, reward 1)}, one action; member 0 reaches the goal with
+    # 0.9, member 1 with 0.2: member 1 is worse for the main player.
+    probs = np.zeros((2, 2, 1, 2))
+    probs[0, :, 0] = (0.1, 0.9)
+    probs[1, :, 0] = (0.8, 0.2)
+    terminal = np.array([False, True])
+    reward = np.array([0.0, 1.0])
+    q_main = np.array([[0.5], [0.0]])
+    v = tabular_member_values(q_main, probs, terminal, reward, gamma=0.9)
+    np.testing.assert_allclose(v[0, 0], [0.1 * 0.45 + 0.9, 0.8 * 0.45 + 0.2])
+    q_adv = np.zeros((2, 1, 2))
+    q_adv[0, 0] = (-0.9, -0.2)  # the adversary prefers member 1 (its argmax)
+    assert tabular_picks_worst(q_main, q_adv, probs, terminal, reward, 0.9) == (1.0, 0.5)
+    q_adv[0, 0] = (-0.2, -0.9)
+    assert tabular_picks_worst(q_main, q_adv, probs, terminal, reward, 0.9) == (0.0, 0.5)
+
+
+def test_prediction_spread_in_target_units() -> None:
+    means = np.zeros((2, 5, 2))
+    means[1, :, 0] = 2.0  # dim 0: members at 0 and 2 -> std 1; dim 1: equal -> 0
+    assert math.isclose(prediction_spread(means, np.array([1.0, 1.0])), 0.5)
+    assert math.isclose(prediction_spread(means, np.array([4.0, 1.0])), 0.125)
+
+
+def test_bootstrap_indices_same_seed_same_resample() -> None:
+    a = bootstrap_indices(3, 1000, torch.Generator().manual_seed(5))
+    b = bootstrap_indices(3, 1000, torch.Generator().manual_seed(5))
+    c = bootstrap_indices(3, 1000, torch.Generator().manual_seed(6))
+    assert a.shape == (3, 1000) and a.dtype == torch.long
+    assert torch.equal(a, b) and not torch.equal(a, c)
+    assert int(a.min()) >= 0 and int(a.max()) < 1000
+    # With replacement: about 1 - 1/e of the rows appear in a member's resample.
+    unique = [len(torch.unique(row)) / 1000 for row in a]
+    assert all(0.58 < u < 0.68 for u in unique), unique
+    assert not torch.equal(a[0], a[1])  # every member its own resample
+
+
+def test_categorical_fit_uses_the_seeded_bootstrap() -> None:
+    rng = np.random.default_rng(0)
+    s, a, s2 = rng.integers(0, 16, 300), rng.integers(0, 4, 300), rng.integers(0, 16, 300)
+
+    def fit(seed: int, bootstrap: bool) -> CategoricalEnsemble:
+        m = CategoricalEnsemble(16, 4, 3, 16, torch.Generator().manual_seed(seed))
+        m.fit(s, a, s2, 3, 64, bootstrap=bootstrap)
+        return m
+
+    m1, m2, plain = fit(1, True), fit(1, True), fit(1, False)
+    assert m1.last_bootstrap is not None and plain.last_bootstrap is None
+    np.testing.assert_array_equal(m1.last_bootstrap, m2.last_bootstrap)
+    np.testing.assert_array_equal(m1.probs(), m2.probs())
+    assert not np.allclose(m1.probs(), plain.probs())
+    # Member k of the bootstrap fit is the plain fit on resample k: same init, same shuffles
+    # (the generator advanced past the indices), data s[idx[k]]. Members train independently.
+    idx = m1.last_bootstrap
+    for k in range(3):
+        ref = CategoricalEnsemble(16, 4, 3, 16, torch.Generator().manual_seed(1))
+        bootstrap_indices(3, 300, ref.generator)
+        ref.fit(s[idx[k]], a[idx[k]], s2[idx[k]], 3, 64)
+        np.testing.assert_allclose(ref.probs()[k], m1.probs()[k], rtol=0, atol=1e-6)
