@@ -365,6 +365,8 @@ def report_all(
         res.warnings += [f"{name}: {w}" for w in warns]
         entries.append(markdown.FigureEntry(name, spec.caption, prov, warns))
 
+    entries += _adversary_figures(tracking_uri, profile, out, data, prov_kw, res, band, config)
+
     fig3_entry = _fig3(tracking_uri, profile, out, data.get("frozenlake"), prov_kw, res)
     if fig3_entry is not None:
         entries.insert(1, fig3_entry)  # thesis order: fig2, fig3, cosine, fig4, fig5
@@ -422,6 +424,45 @@ def report_all(
     report.write_text(text)
     res.written.append(report)
     return res
+
+
+ADVERSARY_CAPTION = (
+    "{grid}: (a) how often the adversary's greedy pick is the member worst for the main player, "
+    "against a random pick (dashed); (b) the members' disagreement; (c) the adversary's leverage "
+    "(a's gap) against disagreement. Not in the thesis (real/diagnostics.py)."
+)
+
+
+def _adversary_figures(
+    tracking_uri: str,
+    profile: str,
+    out: Path,
+    data: dict[str, GridData],
+    prov_kw: dict,
+    res: AllOutcome,
+    band: str,
+    config: Path | None,
+) -> list[markdown.FigureEntry]:
+    """adversary_<grid> for every grid whose runs logged the diagnostics; silent otherwise
+    (stores made before the metrics existed)."""
+    entries = []
+    for grid, gd in data.items():
+        df = col.collect(tracking_uri, grid, profile, metrics=list(figures.ADVERSARY_METRICS))
+        if df.empty or not (df["metric"] == figures.DISAGREEMENT).any():
+            continue
+        name = f"adversary_{grid}"
+        fig = figures.adversary(
+            df, band=band, expected_seeds=expected_seeds(config, grid, profile, gd.records)
+        )
+        by_curve = provenance.curve_runs(df, figures.drawn_curves(fig.data))
+        prov = provenance.build(
+            name, grid=grid, records=gd.records, runs_by_curve=by_curve, **prov_kw
+        )
+        res.written += save_figure(fig, out, name, prov)
+        warns = [w for w in (fig.warning,) if w]
+        res.warnings += [f"{name}: {w}" for w in warns]
+        entries.append(markdown.FigureEntry(name, ADVERSARY_CAPTION.format(grid=grid), prov, warns))
+    return entries
 
 
 def _records(data: dict[str, GridData]) -> pd.DataFrame:

@@ -93,6 +93,10 @@ def test_reports_and_export_write_files(smoke_store):
             "status",
         ]
         assert set(df.seed) == {0, 1} and (df.metric == "eval/return").sum() == 30
+        # The diversity diagnostics are in the tidy export: every run, every eval point.
+        assert (df.metric == "model/disagreement").sum() == 30
+        assert (df.metric == "adversary/picks_worst").sum() == 24  # REAL only: 4 eps x 2 x 3
+        assert (df.metric == "adversary/picks_worst_random").sum() == 24
     finally:
         os.chdir(old)
 
@@ -110,6 +114,8 @@ def test_report_all_claims_summary_on_the_smoke_store(smoke_store):
     for name in ("fig2", "fig3", "cosine"):
         assert (out / f"{name}.png").stat().st_size > 1000 and (out / f"{name}.pdf").exists()
     assert (out / "REPORT.md").read_text().count("## ") >= 3
+    assert (out / "adversary_frozenlake.png").stat().st_size > 1000
+    assert "adversary_frozenlake" in (out / "REPORT.md").read_text()
     for cmd in ("claims", "summary"):
         res = cli.invoke(
             app,
@@ -133,3 +139,44 @@ def test_report_all_claims_summary_on_the_smoke_store(smoke_store):
         assert row.n_seeds == len(values) == 2
         assert row["mean"] == pytest.approx(values.mean())
         assert row["hi"] - row["mean"] == pytest.approx(values.std(ddof=1))
+
+
+def test_report_adversary_draws_the_diagnostics_from_the_store(smoke_store):
+    """`report adversary`: files, and panel a's numbers recomputed from MLflow by hand."""
+    import json
+
+    import pandas as pd
+
+    from realctl.report import figures
+
+    uri = f"sqlite:///{smoke_store / 'mlflow.db'}"
+    out = smoke_store / "adv"
+    res = cli.invoke(
+        app,
+        ["report", "adversary", "--grid", "frozenlake", "--profile", "smoke"]
+        + ["--tracking-uri", uri, "--out", str(out), "--format", "pdf"],
+    )
+    assert res.exit_code == 0, res.output
+    assert (out / "adversary_frozenlake.pdf").read_bytes()[:5] == b"%PDF-"
+    prov = json.loads((out / "adversary_frozenlake.provenance.json").read_text())
+    assert len(prov["run_ids"]) == 10  # the baseline's runs too (disagreement panel)
+    got = pd.read_csv(out / "adversary_frozenlake.csv")
+    assert list(got.columns) == list(figures.ADVERSARY_COLUMNS)
+    assert set(got.panel) == {"a", "b", "c"}
+    assert set(got[got.panel == "b"].variant) == {"real", "mean"}
+    assert set(got[got.panel == "a"].variant) == {"real"}
+    c, runs = _runs(smoke_store)
+    vals: dict[tuple, list[float]] = {}
+    for r in runs:
+        if r.data.tags[schema.TAG_VARIANT] != "real":
+            continue
+        eps = float(r.data.tags[schema.TAG_EPS])
+        w = {m.step: m.value for m in c.get_metric_history(r.info.run_id, figures.PICKS_WORST)}
+        rnd = {
+            m.step: m.value for m in c.get_metric_history(r.info.run_id, figures.PICKS_WORST_RANDOM)
+        }
+        for step in w:
+            vals.setdefault((eps, figures.PICKS_WORST, step), []).append(w[step])
+            vals.setdefault((eps, figures.LEVERAGE, step), []).append(w[step] - rnd[step])
+    for _, row in got[got.metric.isin([figures.PICKS_WORST, figures.LEVERAGE])].iterrows():
+        assert row["mean"] == pytest.approx(np.mean(vals[(row.eps, row.metric, int(row.step))]))

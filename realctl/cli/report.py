@@ -130,7 +130,7 @@ def _write(
 def _curve_command(
     name: str,
     build: Callable[..., figures.FigureResult],
-    metric: str,
+    metric: str | tuple[str, ...],
     *,
     grid: str,
     profile: str | None,
@@ -142,10 +142,11 @@ def _curve_command(
 ) -> None:
     try:
         uri, profile = resolve_store_and_profile(tracking_uri, grid, profile)
-        df = col.collect(uri, grid, profile, metrics=[metric])
+        metrics = (metric,) if isinstance(metric, str) else metric
+        df = col.collect(uri, grid, profile, metrics=list(metrics))
         if df.empty:
             raise col.NoRunsError(
-                f"no FINISHED runs with {metric!r} in experiment "
+                f"no FINISHED runs with {' or '.join(map(repr, metrics))} in experiment "
                 f"{schema.experiment_name(grid, profile)!r} at {uri}"
             )
         records = col.run_records(uri, grid, profile)
@@ -258,6 +259,35 @@ def fig5(
         "fig5",
         figures.fig5,
         figures.RETURN,
+        grid=grid,
+        profile=profile,
+        band=band,
+        out=out,
+        fmt=fmt,
+        tracking_uri=tracking_uri,
+        config=config,
+    )
+
+
+@app.command("adversary")
+def adversary(
+    grid: GridOpt = "frozenlake",
+    profile: ProfileOpt = None,
+    band: BandOpt = Band.std,
+    out: OutOpt = None,
+    fmt: FormatOpt = Format.png,
+    tracking_uri: TrackingOpt = None,
+    config: ConfigOpt = None,
+) -> None:
+    """What the adversary does: picks_worst vs a random pick, disagreement, and the two together.
+
+    Writes adversary_<grid>.<format>/.csv/.provenance.json; needs runs that logged
+    model/disagreement and adversary/picks_worst (real/diagnostics.py).
+    """
+    _curve_command(
+        f"adversary_{grid}",
+        figures.adversary,
+        figures.ADVERSARY_METRICS,
         grid=grid,
         profile=profile,
         band=band,

@@ -23,16 +23,36 @@ from matplotlib.figure import Figure
 from realctl.report.collect import Curve, NoRunsError, curves_in, missing_seeds_in, select_curve
 from realctl.report.plots import (
     aggregate,
+    curve_color,
     curve_label,
     plot_adversary_q,
     plot_curves,
     plot_transition_probs,
+    style_ax,
 )
 
 PAPER_EPS = (0.0, 0.3, 0.6, 0.9)
 BASELINE: Curve = ("mean", None)
 RETURN = "eval/return"
 COSINE = "model/cosine"
+DISAGREEMENT = "model/disagreement"
+PICKS_WORST = "adversary/picks_worst"
+PICKS_WORST_RANDOM = "adversary/picks_worst_random"
+LEVERAGE = "adversary/leverage"  # derived per (run, step): picks_worst - picks_worst_random
+ADVERSARY_METRICS = (DISAGREEMENT, PICKS_WORST, PICKS_WORST_RANDOM)
+ADVERSARY_COLUMNS = (
+    "panel",
+    "variant",
+    "eps",
+    "label",
+    "metric",
+    "step",
+    "mean",
+    "lo",
+    "hi",
+    "n_seeds",
+    "x",
+)
 CURVE_COLUMNS = ("panel", "variant", "eps", "label", "step", "mean", "lo", "hi", "n_seeds")
 FIG3_COLUMNS = ("panel", "label", "member", "s_next", "value")
 FROZENLAKE_DOWN = 1  # gymnasium FrozenLake actions: 0 Left, 1 Down, 2 Right, 3 Up
@@ -263,6 +283,111 @@ def fig3(
     )
     data = pd.concat(rows, ignore_index=True)[list(FIG3_COLUMNS)]
     return FigureResult(fig, data, None)
+
+
+def _leverage(df: pd.DataFrame) -> pd.DataFrame:
+    """Tidy rows of LEVERAGE = picks_worst - picks_worst_random per (run, step)."""
+    keys = ["grid", "profile", "env", "variant", "eps", "seed", "step", "run_id", "status"]
+    worst = df[df["metric"] == PICKS_WORST]
+    rand = df[df["metric"] == PICKS_WORST_RANDOM][["run_id", "step", "value"]]
+    both = worst.merge(rand, on=["run_id", "step"], suffixes=("", "_random"))
+    out = both[keys].copy()
+    out["metric"] = LEVERAGE
+    out["value"] = both["value"] - both["value_random"]
+    return out
+
+
+def adversary(
+    df: pd.DataFrame,
+    *,
+    band: str = "std",
+    expected_seeds: Sequence[int] | None = None,
+    title: str | None = None,
+) -> FigureResult:
+    """What the adversary does, per instance, over training (real/diagnostics.py).
+
+    ``df``: tidy frame with ``model/disagreement``, ``adversary/picks_worst`` and
+    ``adversary/picks_worst_random`` (any grid). Panel a: how often the adversary's greedy pick
+    is the member worst for the main player (solid), and a random pick's rate (dashed), per
+    REAL instance; panel b: the members' disagreement per instance, the baseline included;
+    panel c: leverage (picks_worst - random) against disagreement, one point per (instance,
+    step), seed means; the legend gives Pearson's r over the (run, step) points.
+
+    CSV layout `ADVERSARY_COLUMNS`: ``panel, variant, eps, label, metric, step, mean, lo, hi,
+    n_seeds, x``; x is the mean disagreement at that step in panel c, empty elsewhere.
+    """
+    if not (df["metric"] == DISAGREEMENT).any():
+        raise NoRunsError(f"no runs with metric {DISAGREEMENT!r} (made before it existed?)")
+    disagree_curves = [c for c in curves_in(df[df["metric"] == DISAGREEMENT])]
+    adv_curves = [c for c in curves_in(df[df["metric"] == PICKS_WORST]) if c != BASELINE]
+    env = str(df["env"].iloc[0]) if len(df) else ""
+    xlabel = "real env samples" if env == "frozenlake" else "iteration"
+    fig = Figure(figsize=(15, 4.2), layout="constrained")
+    ax_a, ax_b, ax_c = fig.subplots(1, 3)
+    parts = []
+
+    agg_w = aggregate(df, PICKS_WORST, band, curves=adv_curves)
+    agg_r = aggregate(df, PICKS_WORST_RANDOM, band, curves=adv_curves)
+    plot_curves(ax_a, agg_w, xlabel=xlabel, ylabel="fraction of (s, a)", legend=False)
+    for label, rows in agg_r.groupby("label", sort=False):
+        first = rows.iloc[0]
+        eps = None if pd.isna(first["eps"]) else float(first["eps"])
+        ax_a.plot(
+            rows["step"],
+            rows["mean"],
+            color=curve_color(first["variant"], eps),
+            linestyle="--",
+            linewidth=1.0,
+        )
+    ax_a.plot([], [], color="0.4", linestyle="--", linewidth=1.0, label="random pick (dashed)")
+    if not agg_w.empty:
+        ax_a.legend(frameon=False, fontsize="small")
+    ax_a.set_title("(a) adversary picks the worst member")
+    parts += [agg_w.assign(panel="a", metric=PICKS_WORST)]
+    parts += [agg_r.assign(panel="a", metric=PICKS_WORST_RANDOM)]
+
+    agg_d = aggregate(df, DISAGREEMENT, band, curves=disagree_curves)
+    unit = "JSD, bits" if env == "frozenlake" else "std over members / target std"
+    plot_curves(ax_b, agg_d, xlabel=xlabel, ylabel=f"disagreement ({unit})", title="(b) members")
+    parts.append(agg_d.assign(panel="b", metric=DISAGREEMENT))
+
+    lev = _leverage(df)
+    agg_l = aggregate(lev, LEVERAGE, band, curves=adv_curves)
+    means_d = agg_d.set_index(["label", "step"])["mean"]
+    agg_l["x"] = [means_d.get((lab, st), np.nan) for lab, st in zip(agg_l["label"], agg_l["step"])]
+    per_point = lev.merge(
+        df[df["metric"] == DISAGREEMENT][["run_id", "step", "value"]],
+        on=["run_id", "step"],
+        suffixes=("", "_d"),
+    )
+    for curve in adv_curves:
+        rows = agg_l[select_curve(agg_l, curve)]
+        pts = per_point[select_curve(per_point, curve)]
+        r = (
+            float(np.corrcoef(pts["value_d"], pts["value"])[0, 1])
+            if len(pts) > 2 and pts["value"].std() > 0 and pts["value_d"].std() > 0
+            else float("nan")
+        )
+        ax_c.scatter(
+            rows["x"],
+            rows["mean"],
+            s=12,
+            color=curve_color(*curve),
+            label=f"{curve_label(*curve)} (r={r:.2f})",
+        )
+    ax_c.axhline(0, color="0.5", linewidth=0.6)
+    ax_c.set_xlabel(f"disagreement ({unit})")
+    ax_c.set_ylabel("picks_worst - random")
+    ax_c.set_title("(c) leverage vs disagreement")
+    if adv_curves:
+        ax_c.legend(frameon=False, fontsize="small")
+    style_ax(ax_c)
+    parts.append(agg_l.assign(panel="c", metric=LEVERAGE))
+    fig.suptitle(f"{title or env}: what the adversary does (band: {band})")
+    data = pd.concat([p for p in parts if not p.empty], ignore_index=True)
+    data = data.reindex(columns=list(ADVERSARY_COLUMNS))
+    warn = seed_warning(df, DISAGREEMENT, disagree_curves, expected_seeds)
+    return FigureResult(fig, data, warn)
 
 
 class CurveFigure(NamedTuple):
