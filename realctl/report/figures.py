@@ -318,7 +318,7 @@ def adversary(
     """
     if not (df["metric"] == DISAGREEMENT).any():
         raise NoRunsError(f"no runs with metric {DISAGREEMENT!r} (made before it existed?)")
-    disagree_curves = [c for c in curves_in(df[df["metric"] == DISAGREEMENT])]
+    disagree_curves = curves_in(df[df["metric"] == DISAGREEMENT])
     adv_curves = [c for c in curves_in(df[df["metric"] == PICKS_WORST]) if c != BASELINE]
     env = str(df["env"].iloc[0]) if len(df) else ""
     xlabel = "real env samples" if env == "frozenlake" else "iteration"
@@ -329,7 +329,7 @@ def adversary(
     agg_w = aggregate(df, PICKS_WORST, band, curves=adv_curves)
     agg_r = aggregate(df, PICKS_WORST_RANDOM, band, curves=adv_curves)
     plot_curves(ax_a, agg_w, xlabel=xlabel, ylabel="fraction of (s, a)", legend=False)
-    for label, rows in agg_r.groupby("label", sort=False):
+    for _, rows in agg_r.groupby("label", sort=False):
         first = rows.iloc[0]
         eps = None if pd.isna(first["eps"]) else float(first["eps"])
         ax_a.plot(
@@ -354,7 +354,8 @@ def adversary(
     lev = _leverage(df)
     agg_l = aggregate(lev, LEVERAGE, band, curves=adv_curves)
     means_d = agg_d.set_index(["label", "step"])["mean"]
-    agg_l["x"] = [means_d.get((lab, st), np.nan) for lab, st in zip(agg_l["label"], agg_l["step"])]
+    keys = zip(agg_l["label"], agg_l["step"], strict=True)
+    agg_l["x"] = [means_d.get(key, np.nan) for key in keys]
     per_point = lev.merge(
         df[df["metric"] == DISAGREEMENT][["run_id", "step", "value"]],
         on=["run_id", "step"],
