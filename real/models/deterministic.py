@@ -34,6 +34,8 @@ class DeterministicEnsemble(nn.Module):
     per-sample member index (B,) or None (ensemble mean) -> (B, obs_dim).
     """
 
+    OUTPUTS_PER_DIM = 1  # net outputs per state dim (the Gaussian subclass: mean, log-variance)
+
     def __init__(
         self,
         n_members: int,
@@ -50,7 +52,8 @@ class DeterministicEnsemble(nn.Module):
             act_dim,
             residual,
         )
-        self.net = EnsembleMLP(n_members, obs_dim + act_dim, hidden, obs_dim, generator)
+        n_out = obs_dim * self.OUTPUTS_PER_DIM
+        self.net = EnsembleMLP(n_members, obs_dim + act_dim, hidden, n_out, generator)
         self.register_buffer("in_mean", torch.zeros(obs_dim + act_dim))
         self.register_buffer("in_std", torch.ones(obs_dim + act_dim))
         self.register_buffer("out_mean", torch.zeros(obs_dim))
@@ -80,13 +83,24 @@ class DeterministicEnsemble(nn.Module):
         y = self.net(x.unsqueeze(0).expand(self.n_members, -1, -1)) * self.out_std + self.out_mean
         return obs + y if self.residual else y
 
+    def member_loss(self, out: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+        """Each member's training loss: net output (E, B, o) against the standardised target
+        (E, B, o) -> (E,), the mean squared error, computed in fp32."""
+        return (out.float() - target).pow(2).mean(dim=(1, 2))
+
     def predict(
-        self, obs: torch.Tensor, act: torch.Tensor, member: torch.Tensor | None
+        self,
+        obs: torch.Tensor,
+        act: torch.Tensor,
+        member: torch.Tensor | None,
+        generator: torch.Generator | None = None,
     ) -> torch.Tensor:
         """Next state from member `member[i]` for row i, or the ensemble mean when member is None.
 
-        obs (B, o), act (B, a), member (B,) long or None -> (B, o).
+        obs (B, o), act (B, a), member (B,) long or None -> (B, o). `generator` is unused
+        (deterministic members; the Gaussian subclass samples with it).
         """
+        del generator
         out = self.forward_all(obs, act)
         if member is None:
             return out.mean(0)
