@@ -14,8 +14,12 @@ Definitions (logged every iteration):
   model's training target per dimension (the standardised units the net is trained in),
   averaged over dimensions and buffer states (`prediction_spread`).
 - ``adversary/picks_worst``: over a set of decision points (FrozenLake: every non-terminal
-  (s, a); continuous: the imagined (s, a) of the iteration), the fraction at which the
-  adversary's greedy pick is a member worst for the main player (`pick_worst_rate`). A greedy
+  (s, a), the worst member the one whose p(.|s,a) gives the lowest expected r + gamma V(s'),
+  V from the main Q table; continuous: the iteration's imagined (s, a), at most 2000 of them
+  taken evenly, the worst member the one whose predicted next state the critic values lowest),
+  the fraction at which the adversary's greedy pick (FrozenLake: argmax of its Q table;
+  continuous: its policy's most likely member) is a member worst for the main player
+  (`pick_worst_rate`). A greedy
   pick with tied scores is uniform over the tied members and counts fractionally, as the
   adversary's random tie-breaking does; several members tied for worst all count as worst.
   Points where every member is equally bad are left out: no pick matters there.
@@ -26,7 +30,12 @@ Definitions (logged every iteration):
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
+import torch
+
+from real.continuous_envs import termination
 
 WORST_TOL = 1e-9  # values within this of the minimum count as tied for worst
 
@@ -122,3 +131,45 @@ def prediction_spread(means: np.ndarray, scale: np.ndarray) -> float:
     target std -> mean over rows and dims of std over members (ddof 0) / scale."""
     means = np.asarray(means, dtype=np.float64)
     return float((means.std(0) / np.asarray(scale, dtype=np.float64)).mean())
+
+
+@torch.no_grad()
+def ensemble_disagreement(ensemble, obs: torch.Tensor, act: torch.Tensor) -> float:
+    """Continuous ``model/disagreement`` of a fitted Deterministic/GaussianEnsemble on the
+    buffer's obs (N, o), act (N, a): `prediction_spread` of `forward_all` (members' means) in
+    units of the target std the ensemble was trained on (its ``out_std``)."""
+    means = ensemble.forward_all(obs, act)
+    return prediction_spread(means.float().cpu().numpy(), ensemble.out_std.float().cpu().numpy())
+
+
+def subsample(n: int, max_points: int) -> slice:
+    """Every k-th of n rows, at most about max_points: deterministic, draws nothing."""
+    return slice(None, None, max(1, -(-n // max_points)))
+
+
+@torch.no_grad()
+def continuous_picks_worst(
+    env: str,
+    ensemble,
+    value_fn: Callable[[torch.Tensor], torch.Tensor],
+    adversary_probs_fn: Callable[[torch.Tensor, torch.Tensor], torch.Tensor],
+    obs: torch.Tensor,
+    act: torch.Tensor,
+) -> tuple[float, float]:
+    """CartPole/Pendulum (adversary/picks_worst, adversary/picks_worst_random).
+
+    At each (obs, act) row ((P, o), (P, a) env actions), the member worst for the main player is
+    the one whose predicted next state (Gaussian members: its mean) `value_fn` ((K, o) -> (K,),
+    the critic) values lowest, a state the env's known termination function ends counting 0;
+    the adversary's pick is the most likely member of `adversary_probs_fn` ((P, o), (P, a) ->
+    (P, N)). The random reference is a uniform pick, computed the same way.
+    """
+    pred = ensemble.forward_all(obs, act)  # (E, P, o)
+    e, p, o = pred.shape
+    flat = pred.reshape(e * p, o)
+    v = value_fn(flat).float()
+    v = torch.where(termination(env, flat), torch.zeros_like(v), v)
+    values = v.reshape(e, p).T.cpu().numpy()  # (P, E)
+    greedy = greedy_pick_probs(adversary_probs_fn(obs, act).float().cpu().numpy())
+    uniform = np.full_like(greedy, 1.0 / e)
+    return pick_worst_rate(greedy, values), pick_worst_rate(uniform, values)

@@ -113,3 +113,48 @@ def test_categorical_fit_uses_the_seeded_bootstrap() -> None:
         bootstrap_indices(3, 300, ref.generator)
         ref.fit(s[idx[k]], a[idx[k]], s2[idx[k]], 3, 64)
         np.testing.assert_allclose(ref.probs()[k], m1.probs()[k], rtol=0, atol=1e-6)
+
+
+def test_continuous_diagnostics_on_a_real_ensemble() -> None:
+    from real.diagnostics import continuous_picks_worst, ensemble_disagreement, subsample
+    from real.models.deterministic import DeterministicEnsemble
+    from real.models.gaussian import GaussianEnsemble
+
+    g = torch.Generator().manual_seed(0)
+    obs, act = torch.randn(40, 3, generator=g), torch.randn(40, 1, generator=g)
+    for cls in (DeterministicEnsemble, GaussianEnsemble):
+        ens = cls(3, 3, 1, (16,), g)
+        ens.set_normaliser(obs, act, obs + 0.1 * torch.randn(40, 3, generator=g))
+        means = ens.forward_all(obs, act).detach()
+        spread = (means.std(0, unbiased=False) / ens.out_std).mean()
+        assert math.isclose(ensemble_disagreement(ens, obs, act), float(spread), rel_tol=1e-5)
+
+        # Value = -|s'|^2 (Pendulum: nothing terminates): the worst member is the farthest.
+        def value(s: torch.Tensor) -> torch.Tensor:
+            return -(s**2).sum(-1)
+
+        worst = (means**2).sum(-1).argmax(0)  # (P,)
+        right = torch.nn.functional.one_hot(worst, 3).float()
+        wrong = torch.nn.functional.one_hot((worst + 1) % 3, 3).float()
+        got = continuous_picks_worst("pendulum", ens, value, lambda o, a, p=right: p, obs, act)
+        assert got == (1.0, 1 / 3)
+        got = continuous_picks_worst("pendulum", ens, value, lambda o, a, p=wrong: p, obs, act)
+        assert got == (0.0, 1 / 3)
+    # CartPole: a predicted state past the known termination counts 0, below any positive value.
+    from real.continuous_envs import termination
+
+    obs4, act4 = torch.randn(200, 4, generator=g), torch.randn(200, 1, generator=g)
+    ens = DeterministicEnsemble(3, 4, 1, (16,), g)
+    ens.set_normaliser(obs4, act4, obs4 + 3 * torch.randn(200, 4, generator=g))
+    pred = ens.forward_all(obs4, act4).detach()
+    ends = torch.stack([termination("cartpole", p) for p in pred], 1)  # (P, E)
+    mixed = ends.any(1) & ~ends.all(1)
+    assert mixed.sum() > 10  # the case is exercised
+    first_end = torch.nn.functional.one_hot(ends.float().argmax(1), 3).float()
+    worst, rand = continuous_picks_worst(
+        "cartpole", ens, lambda s: torch.ones(s.shape[0]), lambda o, a: first_end, obs4, act4
+    )
+    assert worst == 1.0
+    assert math.isclose(rand, float((ends[mixed].double().sum(1) / 3).mean()))
+    assert subsample(20000, 2000) == slice(None, None, 10)
+    assert subsample(100, 2000) == slice(None, None, 1)
