@@ -26,11 +26,15 @@ import torch
 from real.adversary import Adversary
 from real.config import ContinuousConfig
 from real.continuous_envs import evaluate, make_env, spec, to_env_action
+from real.diagnostics import continuous_picks_worst, ensemble_disagreement, subsample
 from real.model_env import StartSampler, ensemble_step, imagine
 from real.models.deterministic import DeterministicEnsemble, ModelFitter, RewardNet
+from real.models.gaussian import GaussianEnsemble
 from real.planners.ppo import PPO
 from real.rng import Rngs
 from real.sink import MetricsSink
+
+DIAGNOSTIC_POINTS = 2000  # imagined (s, a) rows, taken evenly, for adversary/picks_worst
 
 
 def resolve_device(name: str) -> torch.device:
@@ -112,7 +116,8 @@ def build_agent(
     """
     dev = dev or torch.device("cpu")
     sp = spec(cfg.env)
-    ensemble = DeterministicEnsemble(
+    members = GaussianEnsemble if cfg.model == "gaussian" else DeterministicEnsemble
+    ensemble = members(
         cfg.n_members, sp.obs_dim, sp.act_dim, cfg.model_hidden, gen, residual=cfg.model_residual
     ).to(dev)
     reward_net = RewardNet(sp.obs_dim, sp.act_dim, cfg.reward_hidden, gen).to(dev)
@@ -153,8 +158,10 @@ def run_continuous(cfg: ContinuousConfig, sink: MetricsSink, rngs: Rngs) -> None
     """Train one CartPole/Pendulum cell, logging every iteration's metrics to `sink`.
 
     Logged at step i: eval/return, env/samples, model/loss, reward/loss (last-epoch training
-    MSE in standardised units), ppo/policy_loss, ppo/value_loss, ppo/entropy,
-    adversary/choice_k and adversary/loss ("real" only), time/<phase> (when cfg.log_timing).
+    loss in standardised units: MSE, Gaussian members' NLL), model/disagreement,
+    ppo/policy_loss, ppo/value_loss, ppo/entropy, adversary/choice_k, adversary/loss and
+    adversary/picks_worst(_random) ("real" only; real/diagnostics.py), time/<phase> (when
+    cfg.log_timing).
     At the end: artifact "policy.pt", a dict of state dicts loadable with weights_only=True.
     """
     dev = resolve_device(cfg.device)
@@ -169,7 +176,7 @@ def run_continuous(cfg: ContinuousConfig, sink: MetricsSink, rngs: Rngs) -> None
     fitter = ModelFitter(ensemble, reward_net, cfg.model_lr, cfg.model_epochs, cfg.model_batch, gen)
     env = make_env(cfg.env)
     buf = _Buffer(cfg.buffer_size)
-    step_fn = ensemble_step(ensemble, reward_net)
+    step_fn = ensemble_step(ensemble, reward_net, gen)
 
     def sample_action(o: torch.Tensor) -> torch.Tensor:
         return ppo.act(o)[0]
@@ -187,6 +194,7 @@ def run_continuous(cfg: ContinuousConfig, sink: MetricsSink, rngs: Rngs) -> None
             assert buf.data is not None
             obs, act, nxt, rew = buf.data
             model_loss, reward_loss = fitter.fit(obs, act, nxt, rew)
+            disagreement = ensemble_disagreement(ensemble, obs, act)
             lap("model_fit")
             starts = StartSampler(cfg.env, obs, cfg.delta, gen)
             im = imagine(
@@ -218,6 +226,18 @@ def run_continuous(cfg: ContinuousConfig, sink: MetricsSink, rngs: Rngs) -> None
                 )
                 for k, f in enumerate(im.member_fractions(cfg.n_members)):
                     metrics[f"adversary/choice_{k}"] = f
+                rows = subsample(n, DIAGNOSTIC_POINTS)
+                worst, worst_random = continuous_picks_worst(
+                    cfg.env,
+                    ensemble,
+                    ppo.value,
+                    adversary.probs,
+                    r.obs.reshape(n, -1)[rows],
+                    im.env_action.reshape(n, -1)[rows],
+                )
+                if np.isfinite(worst):
+                    metrics["adversary/picks_worst"] = worst
+                    metrics["adversary/picks_worst_random"] = worst_random
                 lap("adversary")
             returns = evaluate(cfg.env, sample_action, cfg.eval_episodes, rngs.env_seed(), dev)
             lap("eval")
@@ -226,6 +246,7 @@ def run_continuous(cfg: ContinuousConfig, sink: MetricsSink, rngs: Rngs) -> None
                     "eval/return": float(returns.mean()),
                     "env/samples": float(it * cfg.samples_per_iter),
                     "model/loss": model_loss,
+                    "model/disagreement": disagreement,
                     "reward/loss": reward_loss,
                     "ppo/policy_loss": losses["policy_loss"],
                     "ppo/value_loss": losses["value_loss"],

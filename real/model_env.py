@@ -48,13 +48,21 @@ class StartSampler:
         return torch.where(from_buf, self.buf[idx.to(self.device)], reset)
 
 
-def ensemble_step(ensemble: DeterministicEnsemble, reward_net: RewardNet) -> StepFn:
-    """A StepFn over the learned models: member None steps with the ensemble mean next state."""
+def ensemble_step(
+    ensemble: DeterministicEnsemble,
+    reward_net: RewardNet,
+    generator: torch.Generator | None = None,
+) -> StepFn:
+    """A StepFn over the learned models: member None steps with the ensemble mean next state.
+
+    `generator` draws the next state of Gaussian members (real/models/gaussian.py) from the
+    chosen member; deterministic members ignore it and draw nothing.
+    """
 
     def step(
         obs: torch.Tensor, act: torch.Tensor, member: torch.Tensor | None
     ) -> tuple[torch.Tensor, torch.Tensor]:
-        return ensemble.predict(obs, act, member), reward_net(obs, act)
+        return ensemble.predict(obs, act, member, generator), reward_net(obs, act)
 
     return step
 

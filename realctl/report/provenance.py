@@ -91,11 +91,23 @@ def curve_runs(df: pd.DataFrame, curves: Iterable[Curve] | None = None) -> dict[
     return out
 
 
+def _neutral_param(params: dict[str, str], key: str) -> str:
+    """The param string a run made before config field `key` existed stands for: the field's
+    neutral value (realctl.grid.ADDED_FIELDS), the behaviour it ran with; else "<unset>"."""
+    from realctl.grid import ADDED_FIELDS
+
+    family = "frozenlake" if params.get("env") == "frozenlake" else "continuous"
+    added = ADDED_FIELDS.get(family, {})
+    return str(added[key]) if key in added else "<unset>"
+
+
 def check_one_config(records: pd.DataFrame, runs_by_curve: dict[Curve, list[str]]) -> None:
     """Raise `MixedConfigError` if the runs of any curve differ in a param other than the seed.
 
     ``records``: `realctl.report.collect.run_records` (needs ``run_id`` and ``params``). A param
-    present in one run and absent in another counts as a difference.
+    present in one run and absent in another counts as a difference, except a config field
+    added since the run was made: absent, it stands for its neutral value (ADDED_FIELDS), so a
+    grid resumed across the change stays one curve.
     """
     params = dict(zip(records["run_id"], records["params"], strict=True))
     for curve, ids in runs_by_curve.items():
@@ -105,7 +117,7 @@ def check_one_config(records: pd.DataFrame, runs_by_curve: dict[Curve, list[str]
         for key in keys:
             values: dict[str, list[str]] = {}
             for rid, p in seen:
-                values.setdefault(p.get(key, "<unset>"), []).append(rid)
+                values.setdefault(p.get(key, _neutral_param(p, key)), []).append(rid)
             if len(values) > 1:
                 shown = "; ".join(
                     f"{v} ({len(r)} run{'s' if len(r) > 1 else ''}, e.g. {r[0][:8]})"

@@ -226,3 +226,21 @@ def test_reproduce_rejects_an_unknown_grid(tmp_path):
     )
     assert res.exit_code == 2 and "frozenlake" in res.output
     assert not (tmp_path / "x.db").exists()
+
+
+def test_a_field_added_since_a_run_stands_for_its_neutral_value():
+    """A grid resumed across a new config field: old runs lack its param, new ones hold the
+    neutral value; one curve. Off the neutral value it is another config."""
+    old = {"env": "frozenlake", "seed": "0", "delta": "0.5"}
+    new = {**old, "seed": "1", "bootstrap": "False"}
+    other = {**old, "seed": "2", "bootstrap": "True"}
+    records = pd.DataFrame({"run_id": ["a", "b", "c"], "params": [old, new, other]})
+    curve = ("real", 0.0)
+    provenance.check_one_config(records, {curve: ["a", "b"]})
+    with pytest.raises(provenance.MixedConfigError, match="bootstrap"):
+        provenance.check_one_config(records, {curve: ["a", "c"]})
+    cont = {"env": "cartpole", "seed": "0"}
+    records = pd.DataFrame(
+        {"run_id": ["a", "b"], "params": [cont, {**cont, "seed": "1", "model": "deterministic"}]}
+    )
+    provenance.check_one_config(records, {curve: ["a", "b"]})
