@@ -173,7 +173,15 @@ def run_continuous(cfg: ContinuousConfig, sink: MetricsSink, rngs: Rngs) -> None
     )
 
     ensemble, reward_net, ppo, adversary = build_agent(cfg, gen, dev)
-    fitter = ModelFitter(ensemble, reward_net, cfg.model_lr, cfg.model_epochs, cfg.model_batch, gen)
+    fitter = ModelFitter(
+        ensemble,
+        reward_net,
+        cfg.model_lr,
+        cfg.model_epochs,
+        cfg.model_batch,
+        gen,
+        bootstrap=cfg.bootstrap,
+    )
     env = make_env(cfg.env)
     buf = _Buffer(cfg.buffer_size)
     step_fn = ensemble_step(ensemble, reward_net, gen)

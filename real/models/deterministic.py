@@ -19,7 +19,7 @@ from collections.abc import Sequence
 import torch
 from torch import nn
 
-from real.models.ensemble import EnsembleMLP
+from real.models.ensemble import EnsembleMLP, bootstrap_indices
 
 
 def _stats(x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -142,10 +142,14 @@ class ModelFitter:
     """Fits the ensemble and the reward net together, one Adam step per minibatch for all.
 
     Each member sees its own random permutation of the data every epoch (members differ by
-    init and by data order, as in the authors' code; no bootstrap resampling). The minibatch
+    init and by data order, as in the authors' code). With `bootstrap` (not in the thesis) each
+    member's data is its own bootstrap resample of the buffer (`bootstrap_indices`, drawn from
+    the generator at the start of every fit, kept in `last_bootstrap`), permuted likewise; the
+    reward net always sees the buffer itself. The minibatch
     of every member and of the reward net is gathered in one indexing op from preallocated,
     pre-standardised tensors, and the loss is summed over members so each member's gradient
-    is that of its own mean-squared error. Losses are accumulated on-device and read once.
+    is that of its own loss (`member_loss`: MSE, or the Gaussian members' NLL). Losses are
+    accumulated on-device and read once.
     """
 
     def __init__(
@@ -156,8 +160,11 @@ class ModelFitter:
         epochs: int,
         batch: int,
         generator: torch.Generator,
+        bootstrap: bool = False,
     ) -> None:
         self.ensemble, self.reward = ensemble, reward
+        self.bootstrap = bootstrap
+        self.last_bootstrap: torch.Tensor | None = None  # (E, N) indices of the last fit
         self.epochs, self.batch, self.gen = epochs, batch, generator
         params = list(ensemble.net.parameters()) + list(reward.net.parameters())
         dev = next(ensemble.parameters()).device
@@ -174,8 +181,8 @@ class ModelFitter:
         """Refresh the normalisers, then train for `epochs` epochs.
 
         obs (N, o), act (N, a), next_obs (N, o), rew (N,) on the models' device. Returns the
-        training MSE of the last epoch in standardised units: (dynamics, averaged over members;
-        reward).
+        training loss of the last epoch in standardised units: (dynamics, averaged over members
+        (MSE, or NLL for Gaussian members); reward MSE).
         """
         ens, rnet = self.ensemble, self.reward
         ens.set_normaliser(obs, act, next_obs)
@@ -191,15 +198,21 @@ class ModelFitter:
         n_batches = -(-n // b)
         last_loss_m = torch.zeros((), device=self.device)
         last_loss_r = torch.zeros((), device=self.device)
+        boot = None
+        if self.bootstrap:  # drawn only when on: without it the random stream is the thesis's
+            boot = bootstrap_indices(e, n, self.gen).to(self.device)
+        self.last_bootstrap = boot
         for epoch in range(self.epochs):
             perm = torch.argsort(torch.rand(e + 1, n, generator=self.gen), dim=1).to(self.device)
+            if boot is not None:  # member m: a permutation of its resample boot[m]
+                perm = torch.cat([torch.gather(boot, 1, perm[:e]), perm[e:]])
             acc_m = torch.zeros((), device=self.device)
             acc_r = torch.zeros((), device=self.device)
             for i in range(n_batches):
                 idx = perm[:, i * b : (i + 1) * b]  # (E+1, b')
                 batch = xy[idx]  # (E+1, b', in + out + 1), one gather for every net
                 pred = ens.net(batch[:e, :, :d_in])  # (E, b', o)
-                loss_m = (pred - batch[:e, :, d_in : d_in + d_out]).pow(2).mean(dim=(1, 2)).sum()
+                loss_m = ens.member_loss(pred, batch[:e, :, d_in : d_in + d_out]).sum()
                 pred_r = rnet.net(batch[e:, :, :d_in])  # (1, b', 1)
                 loss_r = (pred_r[..., 0] - batch[e:, :, -1]).pow(2).mean()
                 self.opt.zero_grad(set_to_none=True)

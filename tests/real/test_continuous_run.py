@@ -29,7 +29,9 @@ KEYS = {
     "ppo/policy_loss",
     "ppo/value_loss",
     "ppo/entropy",
+    "model/disagreement",
 }
+ADVERSARY_KEYS = {"adversary/picks_worst", "adversary/picks_worst_random"}
 PHASES = {"collect", "model_fit", "imagination", "ppo", "adversary", "eval"}
 
 
@@ -43,10 +45,13 @@ def _run(seed: int = 0, **kw) -> MemorySink:
 def test_tiny_run_logs_keys_and_a_loadable_policy(env: str) -> None:
     sink = _run(env=env)
     adv_keys = {f"adversary/choice_{k}" for k in range(3)}
-    assert KEYS | adv_keys | {f"time/{p}" for p in PHASES} <= set(sink.metrics)
-    for key in KEYS:
+    assert KEYS | adv_keys | ADVERSARY_KEYS | {f"time/{p}" for p in PHASES} <= set(sink.metrics)
+    for key in KEYS | ADVERSARY_KEYS:
         assert [s for s, _ in sink.metrics[key]] == [1, 2], key
     assert sink.curve("env/samples") == [200.0, 400.0]
+    for key in ADVERSARY_KEYS:
+        assert all(0.0 <= v <= 1.0 for v in sink.curve(key)), key
+    assert all(v > 0 for v in sink.curve("model/disagreement"))
     assert sink.iterations == [(1, 2), (2, 2)]
     for step in (1, 2):
         total = sum(v for k in adv_keys for s, v in sink.metrics[k] if s == step)
@@ -67,3 +72,23 @@ def test_same_seed_same_curve() -> None:
     for key in KEYS | {"adversary/choice_0"}:
         assert a.curve(key) == b.curve(key), key
     assert a.curve("model/loss") != c.curve("model/loss")
+
+
+@pytest.mark.parametrize("env", ["cartpole", "pendulum"])
+def test_gaussian_and_bootstrap_members_run_and_are_seeded(env: str) -> None:
+    """Every new option at a tiny size; the same seed gives the same curves (the bootstrap
+    indices and the sampled next states come from the cell's generator)."""
+    kw = dict(env=env, model="gaussian", bootstrap=True)
+    a, b = _run(seed=5, **kw), _run(seed=5, **kw)
+    assert set(a.metrics) >= KEYS | ADVERSARY_KEYS
+    for key in KEYS | ADVERSARY_KEYS:
+        assert a.curve(key) == b.curve(key), key
+    state = torch.load(io.BytesIO(a.artifacts["policy.pt"]), weights_only=True)
+    n_obs = 4 if env == "cartpole" else 3
+    assert state["models"]["net.net.6.weight"].shape == (3, 64, 2 * n_obs)  # mean, log-variance
+    assert "max_logvar" in state["models"]
+    plain = _run(seed=5, env=env)
+    assert plain.curve("model/loss") != a.curve("model/loss")
+    baseline = _run(seed=5, env=env, model="gaussian", variant="mean", log_timing=False)
+    assert "model/disagreement" in baseline.metrics
+    assert not any(k.startswith("adversary/") for k in baseline.metrics)

@@ -118,3 +118,25 @@ def test_learns_a_noisy_function_mean_and_variance() -> None:
     err_mean = float((mean - torch.sin(2 * grid)).abs().max())
     err_std = float(((std - true_sd) / true_sd).abs().max())
     assert err_mean < 0.1 and err_std < 0.25, (err_mean, err_std)
+
+
+def test_fitter_bootstrap_is_seeded_and_gaussian_members_fit_through_it() -> None:
+    from real.models.deterministic import ModelFitter, RewardNet
+
+    def fit(seed: int, bootstrap: bool) -> tuple[ModelFitter, float, float]:
+        g = torch.Generator().manual_seed(seed)
+        ens = GaussianEnsemble(3, 2, 1, (32,), g)
+        fitter = ModelFitter(ens, RewardNet(2, 1, (8,), g), 5e-3, 30, 100, g, bootstrap=bootstrap)
+        d = torch.Generator().manual_seed(99)
+        obs, act = torch.randn(300, 2, generator=d), torch.randn(300, 1, generator=d)
+        nxt = obs + 0.1 * act + 0.05 * torch.randn(300, 2, generator=d)
+        first, _ = fitter.fit(obs, act, nxt, obs.sum(1))
+        last, _ = fitter.fit(obs, act, nxt, obs.sum(1))
+        return fitter, first, last
+
+    (a, a1, a2), (b, _, _), (c, _, _) = fit(0, True), fit(0, True), fit(1, True)
+    assert a.last_bootstrap.shape == (3, 300)
+    assert torch.equal(a.last_bootstrap, b.last_bootstrap)
+    assert not torch.equal(a.last_bootstrap, c.last_bootstrap)
+    assert fit(0, False)[0].last_bootstrap is None
+    assert a2 < a1 < 1.5  # the Gaussian NLL (standardised units) goes down as it learns
