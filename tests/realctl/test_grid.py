@@ -228,3 +228,38 @@ def test_an_added_field_off_its_neutral_value_changes_the_hash(monkeypatch):
     assert cell.key == PINNED_KEYS[("frozenlake", cell.name)]
     monkeypatch.setitem(grid_mod.ADDED_FIELDS, "frozenlake", {**added, "delta": 0.5})
     assert cell.key != PINNED_KEYS[("frozenlake", cell.name)]
+
+
+@pytest.mark.parametrize(
+    ("line", "where", "words"),
+    [
+        (
+            'model = "gausian"',
+            "grids.cp.params.model",
+            "must be one of 'deterministic', 'gaussian'",
+        ),
+        ('bootstrap = "yes"', "grids.cp.params.bootstrap", "must be true or false"),
+    ],
+)
+def test_bad_member_options_name_the_key(tmp_path, line, where, words):
+    path = tmp_path / "experiments.toml"
+    path.write_text(
+        f'[grids.cp]\nenv = "cartpole"\neps = [0.0]\nseeds = [0]\n[grids.cp.params]\n{line}\n'
+    )
+    with pytest.raises(GridError) as info:
+        load(path)
+    assert where in str(info.value) and words in str(info.value), str(info.value)
+
+
+def test_member_options_are_in_the_cell_hash():
+    exps = load(ROOT / "experiments.toml")
+    keys = {
+        p: {c.name: c.key for c in exps.cells("cartpole", p)}
+        for p in ("quick", "quick_gaussian", "quick_bootstrap")
+    }
+    name = "cartpole-real-eps0-s0"
+    assert len({keys[p][name] for p in keys}) == 3
+    cell = next(c for c in exps.cells("cartpole", "quick_gaussian") if c.name == name)
+    assert cell.params()["model"] == "gaussian" and cell.params()["bootstrap"] == "False"
+    fl = next(c for c in exps.cells("frozenlake", "paper_bootstrap") if c.name.endswith("s0"))
+    assert fl.config.bootstrap and fl.params()["bootstrap"] == "True"
