@@ -180,6 +180,7 @@ def run_continuous(cfg: ContinuousConfig, sink: MetricsSink, rngs: Rngs) -> None
         cfg.model_epochs,
         cfg.model_batch,
         gen,
+        precision=cfg.precision,  # type: ignore[arg-type]
         bootstrap=cfg.bootstrap,
     )
     env = make_env(cfg.env)

@@ -110,7 +110,7 @@ SCHEMA1_FIELDS: dict[str, frozenset[str]] = {
 }
 ADDED_FIELDS: dict[str, dict[str, Any]] = {
     "frozenlake": {"bootstrap": False},
-    "continuous": {"model": "deterministic", "bootstrap": False},
+    "continuous": {"precision": "fp32", "model": "deterministic", "bootstrap": False},
 }
 DEVICES = ("cpu", "cuda", "auto")
 

@@ -20,6 +20,7 @@ import torch
 from torch import nn
 
 from real.models.ensemble import EnsembleMLP, bootstrap_indices
+from real.models.precision import Bf16Shadow, Precision
 
 
 def _stats(x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -150,6 +151,10 @@ class ModelFitter:
     pre-standardised tensors, and the loss is summed over members so each member's gradient
     is that of its own loss (`member_loss`: MSE, or the Gaussian members' NLL). Losses are
     accumulated on-device and read once.
+
+    `precision="bf16"`: the ensemble's matrix products run in bf16 on a shadow copy of its
+    weights (real/models/precision.py); master weights, Adam state, losses, targets and the
+    normalisers stay fp32. The 1x64 reward net stays fp32 (its products are too small to gain).
     """
 
     def __init__(
@@ -160,9 +165,11 @@ class ModelFitter:
         epochs: int,
         batch: int,
         generator: torch.Generator,
+        precision: Precision = "fp32",
         bootstrap: bool = False,
     ) -> None:
         self.ensemble, self.reward = ensemble, reward
+        self.shadow = Bf16Shadow(ensemble.net) if precision == "bf16" else None
         self.bootstrap = bootstrap
         self.last_bootstrap: torch.Tensor | None = None  # (E, N) indices of the last fit
         self.epochs, self.batch, self.gen = epochs, batch, generator
@@ -202,6 +209,9 @@ class ModelFitter:
         if self.bootstrap:  # drawn only when on: without it the random stream is the thesis's
             boot = bootstrap_indices(e, n, self.gen).to(self.device)
         self.last_bootstrap = boot
+        shadow = self.shadow
+        if shadow is not None:
+            shadow.refresh()  # the masters may have been loaded or changed since the last fit
         for epoch in range(self.epochs):
             perm = torch.argsort(torch.rand(e + 1, n, generator=self.gen), dim=1).to(self.device)
             if boot is not None:  # member m: a permutation of its resample boot[m]
@@ -211,13 +221,21 @@ class ModelFitter:
             for i in range(n_batches):
                 idx = perm[:, i * b : (i + 1) * b]  # (E+1, b')
                 batch = xy[idx]  # (E+1, b', in + out + 1), one gather for every net
-                pred = ens.net(batch[:e, :, :d_in])  # (E, b', o)
+                if shadow is None:
+                    pred = ens.net(batch[:e, :, :d_in])  # (E, b', o)
+                else:
+                    x16 = batch[:e, :, :d_in].to(torch.bfloat16)
+                    pred = ens.net.forward_with(x16, shadow.params).float()
                 loss_m = ens.member_loss(pred, batch[:e, :, d_in : d_in + d_out]).sum()
                 pred_r = rnet.net(batch[e:, :, :d_in])  # (1, b', 1)
                 loss_r = (pred_r[..., 0] - batch[e:, :, -1]).pow(2).mean()
                 self.opt.zero_grad(set_to_none=True)
                 (loss_m + loss_r).backward()
+                if shadow is not None:
+                    shadow.to_masters()
                 self.opt.step()
+                if shadow is not None:
+                    shadow.refresh()
                 if epoch == self.epochs - 1:
                     w = idx.shape[1] / n
                     acc_m = acc_m + loss_m.detach() * w

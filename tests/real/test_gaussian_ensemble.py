@@ -140,3 +140,28 @@ def test_fitter_bootstrap_is_seeded_and_gaussian_members_fit_through_it() -> Non
     assert not torch.equal(a.last_bootstrap, c.last_bootstrap)
     assert fit(0, False)[0].last_bootstrap is None
     assert a2 < a1 < 1.5  # the Gaussian NLL (standardised units) goes down as it learns
+
+
+def test_gaussian_members_fit_in_bf16_with_fp32_losses() -> None:
+    """precision="bf16": the members' products run on the bf16 shadow of the net, the NLL is
+    computed in fp32 and learns about as well as the fp32 fit."""
+    from real.models.deterministic import ModelFitter, RewardNet
+
+    def fit(precision: str) -> tuple[float, GaussianEnsemble]:
+        g = torch.Generator().manual_seed(0)
+        ens = GaussianEnsemble(3, 2, 1, (32,), g)
+        fitter = ModelFitter(
+            ens, RewardNet(2, 1, (8,), g), 5e-3, 30, 100, g, precision=precision, bootstrap=True
+        )
+        d = torch.Generator().manual_seed(99)
+        obs, act = torch.randn(300, 2, generator=d), torch.randn(300, 1, generator=d)
+        nxt = obs + 0.1 * act + 0.05 * torch.randn(300, 2, generator=d)
+        loss, _ = fitter.fit(obs, act, nxt, obs.sum(1))
+        if precision == "bf16":
+            assert all(p.dtype == torch.bfloat16 for p in fitter.shadow.params)
+        return loss, ens
+
+    loss32, ens32 = fit("fp32")
+    loss16, ens16 = fit("bf16")
+    assert ens16.net.net[0].weight.dtype == torch.float32  # masters stay fp32
+    assert abs(loss16 - loss32) < 0.1 * abs(loss32) + 0.05, (loss16, loss32)
