@@ -43,7 +43,10 @@ CONTINUOUS_METRICS = (
     "ppo/policy_loss",
     "ppo/value_loss",
     "ppo/entropy",
+    "model/disagreement",
 )
+# Logged by both families (real/diagnostics.py): disagreement always, the two rates REAL only.
+DIAGNOSTIC_METRICS = ("model/disagreement", "adversary/picks_worst", "adversary/picks_worst_random")
 CHOICE_METRIC = "adversary/choice_{}"  # .format(member)
 
 # Artifacts.

@@ -50,3 +50,32 @@ def test_fig4_fig5_draw(cont_store, fig):
     assert res.exit_code == 0, res.output
     assert (out / f"{fig}.png").stat().st_size > 1000
     assert len((out / f"{fig}.csv").read_text().splitlines()) > 1
+
+
+def test_diverse_members_through_the_cli(tmp_path):
+    """Every new option through `realctl run` (profile smoke_diverse: Gaussian members and
+    bootstrap on CartPole/Pendulum, bootstrap on FrozenLake), then `report adversary`."""
+    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    for grid in ("frozenlake", "cartpole", "pendulum"):
+        args = ["run", "--grid", grid, "--profile", "smoke_diverse", "--eps", "0", "--seeds", "0"]
+        res = cli.invoke(app, [*args, "--tracking-uri", uri])
+        assert res.exit_code == 0, res.output
+        c = store.client(uri)
+        exp = c.get_experiment_by_name(schema.experiment_name(grid, "smoke_diverse"))
+        runs = store.search_cell_runs(c, exp.experiment_id)
+        assert len(runs) == 2 and all(r.info.status == "FINISHED" for r in runs)
+        for r in runs:
+            assert r.data.params["bootstrap"] == "True"
+            if grid != "frozenlake":
+                assert r.data.params["model"] == "gaussian"
+            real = r.data.tags[schema.TAG_VARIANT] == "real"
+            for key in schema.DIAGNOSTIC_METRICS if real else schema.DIAGNOSTIC_METRICS[:1]:
+                assert c.get_metric_history(r.info.run_id, key), (grid, key)
+        out = tmp_path / "figs"
+        res = cli.invoke(
+            app,
+            ["report", "adversary", "--grid", grid, "--profile", "smoke_diverse"]
+            + ["--tracking-uri", uri, "--out", str(out)],
+        )
+        assert res.exit_code == 0, res.output
+        assert (out / f"adversary_{grid}.png").stat().st_size > 1000
