@@ -17,6 +17,7 @@ VARIANTS: tuple[str, ...] = ("real", "mean")
 PRECISIONS: tuple[str, ...] = ("fp32", "bf16")
 
 THESIS_MAP: tuple[str, ...] = ("SFFF", "FFHF", "FFFF", "FHFG")
+MODELS: tuple[str, ...] = ("deterministic", "gaussian")  # ContinuousConfig.model
 
 
 class ConfigError(ValueError):
@@ -111,6 +112,9 @@ class FrozenLakeConfig:
     slip_success: float = 0.6  # gymnasium FrozenLake-v1 success_rate
     map: tuple[str, ...] = THESIS_MAP
     snapshot_samples: tuple[int, ...] = (900,)  # extra Q/model snapshots (fig3)
+    # Not in the thesis (its future work: diverse members): each member fits its own bootstrap
+    # resample of the buffer, redrawn at every fit (real/models/categorical.py).
+    bootstrap: bool = False
 
     def __post_init__(self) -> None:
         _check_common(self)
@@ -167,6 +171,12 @@ class ContinuousConfig:
     # AVX-512 BF16 units or a GPU's tensor cores; fp32 master weights, Adam state, losses and
     # normalisers). Part of the cell: runs of the two never share a curve.
     precision: str = "fp32"
+    # Not in the thesis (its future work): "gaussian" members predict a mean and a log-variance
+    # per state dim (PETS-style, real/models/gaussian.py) and imagination samples s' from the
+    # chosen member; "deterministic" is the thesis's MSE ensemble.
+    model: Literal["deterministic", "gaussian"] = "deterministic"
+    # Each member fits its own bootstrap resample of the buffer, redrawn at every fit.
+    bootstrap: bool = False
 
     def __post_init__(self) -> None:
         _check_common(self)
@@ -176,6 +186,8 @@ class ContinuousConfig:
             raise ConfigError(
                 "precision", f"must be one of {', '.join(PRECISIONS)}, got {self.precision!r}"
             )
+        if self.model not in MODELS:
+            raise ConfigError("model", f"must be one of {', '.join(MODELS)}, got {self.model!r}")
 
 
 CellConfig = FrozenLakeConfig | ContinuousConfig

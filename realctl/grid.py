@@ -116,8 +116,8 @@ SCHEMA1_FIELDS: dict[str, frozenset[str]] = {
     ),
 }
 ADDED_FIELDS: dict[str, dict[str, Any]] = {
-    "frozenlake": {},
-    "continuous": {"precision": "fp32"},
+    "frozenlake": {"bootstrap": False},
+    "continuous": {"precision": "fp32", "model": "deterministic", "bootstrap": False},
 }
 DEVICES = ("cpu", "cuda", "auto")
 

@@ -19,7 +19,7 @@ from collections.abc import Sequence
 import torch
 from torch import nn
 
-from real.models.ensemble import EnsembleMLP
+from real.models.ensemble import EnsembleMLP, bootstrap_indices
 from real.models.precision import Bf16Shadow, Precision
 
 
@@ -34,6 +34,8 @@ class DeterministicEnsemble(nn.Module):
     obs (B, obs_dim), act (B, act_dim) -> `forward_all` (E, B, obs_dim); `predict` with a
     per-sample member index (B,) or None (ensemble mean) -> (B, obs_dim).
     """
+
+    OUTPUTS_PER_DIM = 1  # net outputs per state dim (the Gaussian subclass: mean, log-variance)
 
     def __init__(
         self,
@@ -51,7 +53,8 @@ class DeterministicEnsemble(nn.Module):
             act_dim,
             residual,
         )
-        self.net = EnsembleMLP(n_members, obs_dim + act_dim, hidden, obs_dim, generator)
+        n_out = obs_dim * self.OUTPUTS_PER_DIM
+        self.net = EnsembleMLP(n_members, obs_dim + act_dim, hidden, n_out, generator)
         self.register_buffer("in_mean", torch.zeros(obs_dim + act_dim))
         self.register_buffer("in_std", torch.ones(obs_dim + act_dim))
         self.register_buffer("out_mean", torch.zeros(obs_dim))
@@ -81,13 +84,24 @@ class DeterministicEnsemble(nn.Module):
         y = self.net(x.unsqueeze(0).expand(self.n_members, -1, -1)) * self.out_std + self.out_mean
         return obs + y if self.residual else y
 
+    def member_loss(self, out: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+        """Each member's training loss: net output (E, B, o) against the standardised target
+        (E, B, o) -> (E,), the mean squared error, computed in fp32."""
+        return (out.float() - target).pow(2).mean(dim=(1, 2))
+
     def predict(
-        self, obs: torch.Tensor, act: torch.Tensor, member: torch.Tensor | None
+        self,
+        obs: torch.Tensor,
+        act: torch.Tensor,
+        member: torch.Tensor | None,
+        generator: torch.Generator | None = None,
     ) -> torch.Tensor:
         """Next state from member `member[i]` for row i, or the ensemble mean when member is None.
 
-        obs (B, o), act (B, a), member (B,) long or None -> (B, o).
+        obs (B, o), act (B, a), member (B,) long or None -> (B, o). `generator` is unused
+        (deterministic members; the Gaussian subclass samples with it).
         """
+        del generator
         out = self.forward_all(obs, act)
         if member is None:
             return out.mean(0)
@@ -129,10 +143,14 @@ class ModelFitter:
     """Fits the ensemble and the reward net together, one Adam step per minibatch for all.
 
     Each member sees its own random permutation of the data every epoch (members differ by
-    init and by data order, as in the authors' code; no bootstrap resampling). The minibatch
+    init and by data order, as in the authors' code). With `bootstrap` (not in the thesis) each
+    member's data is its own bootstrap resample of the buffer (`bootstrap_indices`, drawn from
+    the generator at the start of every fit, kept in `last_bootstrap`), permuted likewise; the
+    reward net always sees the buffer itself. The minibatch
     of every member and of the reward net is gathered in one indexing op from preallocated,
     pre-standardised tensors, and the loss is summed over members so each member's gradient
-    is that of its own mean-squared error. Losses are accumulated on-device and read once.
+    is that of its own loss (`member_loss`: MSE, or the Gaussian members' NLL). Losses are
+    accumulated on-device and read once.
 
     `precision="bf16"`: the ensemble's matrix products run in bf16 on a shadow copy of its
     weights (real/models/precision.py); master weights, Adam state, losses, targets and the
@@ -148,9 +166,12 @@ class ModelFitter:
         batch: int,
         generator: torch.Generator,
         precision: Precision = "fp32",
+        bootstrap: bool = False,
     ) -> None:
         self.ensemble, self.reward = ensemble, reward
         self.shadow = Bf16Shadow(ensemble.net) if precision == "bf16" else None
+        self.bootstrap = bootstrap
+        self.last_bootstrap: torch.Tensor | None = None  # (E, N) indices of the last fit
         self.epochs, self.batch, self.gen = epochs, batch, generator
         params = list(ensemble.net.parameters()) + list(reward.net.parameters())
         dev = next(ensemble.parameters()).device
@@ -167,8 +188,8 @@ class ModelFitter:
         """Refresh the normalisers, then train for `epochs` epochs.
 
         obs (N, o), act (N, a), next_obs (N, o), rew (N,) on the models' device. Returns the
-        training MSE of the last epoch in standardised units: (dynamics, averaged over members;
-        reward).
+        training loss of the last epoch in standardised units: (dynamics, averaged over members
+        (MSE, or NLL for Gaussian members); reward MSE).
         """
         ens, rnet = self.ensemble, self.reward
         ens.set_normaliser(obs, act, next_obs)
@@ -184,11 +205,17 @@ class ModelFitter:
         n_batches = -(-n // b)
         last_loss_m = torch.zeros((), device=self.device)
         last_loss_r = torch.zeros((), device=self.device)
+        boot = None
+        if self.bootstrap:  # drawn only when on: without it the random stream is the thesis's
+            boot = bootstrap_indices(e, n, self.gen).to(self.device)
+        self.last_bootstrap = boot
         shadow = self.shadow
         if shadow is not None:
             shadow.refresh()  # the masters may have been loaded or changed since the last fit
         for epoch in range(self.epochs):
             perm = torch.argsort(torch.rand(e + 1, n, generator=self.gen), dim=1).to(self.device)
+            if boot is not None:  # member m: a permutation of its resample boot[m]
+                perm = torch.cat([torch.gather(boot, 1, perm[:e]), perm[e:]])
             acc_m = torch.zeros((), device=self.device)
             acc_r = torch.zeros((), device=self.device)
             for i in range(n_batches):
@@ -199,7 +226,7 @@ class ModelFitter:
                 else:
                     x16 = batch[:e, :, :d_in].to(torch.bfloat16)
                     pred = ens.net.forward_with(x16, shadow.params).float()
-                loss_m = (pred - batch[:e, :, d_in : d_in + d_out]).pow(2).mean(dim=(1, 2)).sum()
+                loss_m = ens.member_loss(pred, batch[:e, :, d_in : d_in + d_out]).sum()
                 pred_r = rnet.net(batch[e:, :, :d_in])  # (1, b', 1)
                 loss_r = (pred_r[..., 0] - batch[e:, :, -1]).pow(2).mean()
                 self.opt.zero_grad(set_to_none=True)
