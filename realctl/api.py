@@ -52,12 +52,42 @@ class GridStatus:
 def grid_status(
     exps: Experiments, grid: str, profile: str, uri: str, cells: list[Cell] | None = None
 ) -> GridStatus:
-    """The state of every cell of a grid, after marking stale RUNNING runs FAILED."""
+    """The state of every cell of a grid, after marking stale RUNNING runs FAILED.
+
+    A read: an embedded store that does not exist yet is not created (every cell is MISSING).
+    """
     cells = exps.cells(grid, profile) if cells is None else cells
+    db = store.sqlite_path(uri)
+    if db is not None and not db.exists():
+        return GridStatus(grid, profile, cell_states(None, None, cells), [])
     c = store.open_store(uri)
     exp_id = store.experiment_id(c, schema.experiment_name(grid, profile))
     repaired = repair_stale(c, exp_id, uri)
     return GridStatus(grid, profile, cell_states(c, exp_id, cells), repaired)
+
+
+def cuda_problem(cells: list[Cell], source: str) -> str | None:
+    """Why cells asking for ``device = "cuda"`` cannot run here, else None.
+
+    Checked before the first cell: a CPU-only torch would otherwise fail every cell of the grid
+    ("Torch not compiled with CUDA enabled"), leaving one FAILED run each. ``source`` names where
+    the device came from (``--device`` or the toml key) for the message.
+    """
+    if not any(getattr(c.config, "device", "cpu") == "cuda" for c in cells):
+        return None
+    import torch
+
+    if torch.cuda.is_available():
+        return None
+    why = (
+        f"this torch ({torch.__version__}) is a CPU-only build"
+        if torch.version.cuda is None
+        else "torch sees no CUDA device"
+    )
+    return (
+        f"{source}: cuda requested but {why}; use cpu or auto, or install a CUDA build of torch "
+        "(README, 'GPUs')"
+    )
 
 
 def run_grid(

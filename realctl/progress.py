@@ -5,9 +5,10 @@ from __future__ import annotations
 import sys
 import time
 
-from rich.console import Console
+from rich.console import Console, Group
 from rich.live import Live
 from rich.table import Table
+from rich.text import Text
 
 from realctl.runner import Job
 
@@ -55,7 +56,9 @@ class LiveDisplay:
         self.console = console or Console(stderr=True)
         self.title = title
         self.clock = _Clock(jobs)
-        self.live = Live(console=self.console, refresh_per_second=4, transient=False)
+        # transient: the board is erased when the grid ends, so no stale frame ("9 done,
+        # 1 running") stays above the runner's final summary; the per-cell lines stay.
+        self.live = Live(console=self.console, refresh_per_second=4, transient=True)
         self._last = 0.0
 
     def __enter__(self) -> LiveDisplay:
@@ -74,7 +77,7 @@ class LiveDisplay:
         mark = {"FINISHED": "[green]done[/]", "FAILED": "[red]FAILED[/]"}.get(
             job.status, f"[yellow]{job.status}[/]"
         )
-        extra = f" ({job.reason})" if job.reason else ""
+        extra = f": {job.reason}" if job.reason else ""  # reasons hold parentheses themselves
         self.live.console.print(f"{mark} {job.cell.name} in {_fmt(job.ended - job.started)}{extra}")
 
     def note(self, message: str) -> None:
@@ -91,14 +94,17 @@ class LiveDisplay:
             f"[red]{counts['failed']} failed[/], {counts['left']} left; "
             f"elapsed {_fmt(now - self.clock.t0)}, ETA {_fmt(eta) if eta is not None else '?'}"
         )
-        table = Table(title=head, title_justify="left", expand=False)
+        table = Table(expand=False)
         for col in ("cell", "iteration", "elapsed", "ETA"):
             table.add_column(col)
         for j in running:
             it = f"{j.iteration}/{j.total}" if j.total else "starting"
             e = job_eta(j)
             table.add_row(j.cell.name, it, _fmt(now - j.started), _fmt(e) if e is not None else "?")
-        self.live.update(table)
+        # The status line is its own renderable, as wide as the terminal (a table title wraps
+        # at the table's width); on a narrow terminal it is cut with an ellipsis, not wrapped.
+        line = Text.from_markup(head, overflow="ellipsis", no_wrap=True)
+        self.live.update(Group(line, table))
 
 
 class PlainDisplay:

@@ -29,6 +29,7 @@ from realctl.report import collect as col
 from realctl.report import figures, markdown, provenance
 from realctl.report import summary as summary_mod
 from realctl.report.plots import curve_label
+from realctl.report.snapshot import build_fig3
 
 THESIS_GRIDS = ("frozenlake", "cartpole", "pendulum")
 IMAGE_FORMATS = ("png", "pdf")
@@ -439,37 +440,28 @@ def _fig3(
     prov_kw: dict,
     res: AllOutcome,
 ) -> markdown.FigureEntry | None:
-    """fig3 from REAL eps=0 at the lowest seed with a snapshot; 900 samples or the nearest."""
+    """fig3 from REAL eps=0 at the lowest seed with a snapshot; 900 samples or the nearest
+    (`snapshot.build_fig3`, the same path as `realctl report fig3`)."""
     if gd is None:
         res.notes.append(f"fig3: skipped (no runs of frozenlake/{profile})")
         return None
-    recs = gd.records[col.select_curve(gd.records, ("real", FIG3_EPS))].sort_values("seed")
-    for rid, seed in zip(recs["run_id"], recs["seed"], strict=True):
-        snaps = col.snapshot_names(tracking_uri, rid)
-        if not snaps:
-            continue
-        samples = min(snaps, key=lambda s: (abs(s - FIG3_SAMPLES), s))
-        snap = col.load_snapshot(tracking_uri, rid, snaps[samples])
-        fig = figures.fig3(snap, title=f"REAL ε={FIG3_EPS:g}, seed {seed}")
-        label = curve_label("real", FIG3_EPS)
-        prov = provenance.build(
-            "fig3",
+    try:
+        f3 = build_fig3(
+            tracking_uri,
+            gd.records,
             grid="frozenlake",
-            records=gd.records,
-            runs_by_curve={("real", FIG3_EPS): [rid]},
-            **prov_kw,
+            eps=FIG3_EPS,
+            seeds=None,
+            samples=FIG3_SAMPLES,
+            prov_kw=prov_kw,
         )
-        prov.curves = {f"{label} seed {seed} at {samples} samples": [rid]}
-        res.written += save_figure(fig, out, "fig3", prov)
-        notes = (
-            []
-            if samples == FIG3_SAMPLES
-            else [f"no snapshot at {FIG3_SAMPLES} samples; shown at {samples} (the nearest)"]
-        )
-        res.warnings += [f"fig3: {n}" for n in notes]
-        return markdown.FigureEntry("fig3", figures.FIG3_CAPTION, prov, notes)
-    res.notes.append(f"fig3: skipped (no REAL ε={FIG3_EPS:g} run with a snapshot artifact)")
-    return None
+    except col.ReportError:
+        res.notes.append(f"fig3: skipped (no REAL ε={FIG3_EPS:g} run with a snapshot artifact)")
+        return None
+    res.written += save_figure(f3.result, out, "fig3", f3.prov)
+    notes = [f3.warning] if f3.warning else []
+    res.warnings += [f"fig3: {n}" for n in notes]
+    return markdown.FigureEntry("fig3", figures.FIG3_CAPTION, f3.prov, notes)
 
 
 # ------------------------------------------------------------------------------- reproduce

@@ -83,9 +83,9 @@ class StoreError(RuntimeError):
     """The tracking store cannot be opened (server down, unreadable file, ...)."""
 
 
-def _check_reachable(uri: str, timeout: float = 5.0) -> None:
+def check_reachable(uri: str, timeout: float = 5.0) -> None:
     """A TCP connect to a tracking server, so a down server fails in seconds, not minutes of
-    MLflow's HTTP retries."""
+    MLflow's HTTP retries. Raises StoreError with one line of reason."""
     from urllib.parse import urlparse
 
     u = urlparse(uri)
@@ -94,6 +94,15 @@ def _check_reachable(uri: str, timeout: float = 5.0) -> None:
         socket.create_connection((u.hostname, port), timeout=timeout).close()
     except OSError as err:
         raise StoreError(f"cannot open the tracking store {uri}: {err.strerror or err}") from None
+
+
+def quiet_mlflow_logs() -> None:
+    """Keep MLflow's INFO lines (``Creating initial MLflow database tables...``, alembic's
+    migration steps) off the user's terminal; warnings and errors still pass."""
+    import logging
+
+    for name in ("mlflow.store.db.utils", "mlflow.store.tracking.sqlalchemy_store", "alembic"):
+        logging.getLogger(name).setLevel(logging.WARNING)
 
 
 def open_store(uri: str):
@@ -105,7 +114,8 @@ def open_store(uri: str):
     """
     db = sqlite_path(uri)
     if uri.startswith(("http://", "https://")):
-        _check_reachable(uri)
+        check_reachable(uri)
+    quiet_mlflow_logs()
     try:
         if db is None:
             c = client(uri)
@@ -121,19 +131,39 @@ def open_store(uri: str):
         raise StoreError(f"cannot open the tracking store {uri}: {first}") from err
 
 
+# MLflow 3's UI picks its mode per experiment from this tag (mlflow/server/js: the
+# ExperimentKind enum; "custom_model_development" is classic model training, the runs table and
+# metric charts, not the GenAI overview/traces/evaluation pages). Set on creation and on every
+# open, so experiments made before realctl set it are fixed too.
+EXPERIMENT_KIND_TAG = "mlflow.experimentKind"
+EXPERIMENT_KIND = "custom_model_development"
+
+
+def mark_model_training(c, exp_id: str, tags: Mapping[str, str] | None = None) -> None:
+    """Tag an experiment as model training for the UI (plus any other experiment ``tags``)."""
+    exp = c.get_experiment(exp_id)
+    want = {EXPERIMENT_KIND_TAG: EXPERIMENT_KIND, **(tags or {})}
+    for key, value in want.items():
+        if exp.tags.get(key) != value:  # no write when already set (many runners open it)
+            retry(lambda key=key, value=value: c.set_experiment_tag(exp_id, key, value))
+
+
 def get_or_create_experiment(c, name: str) -> str:
     exp = c.get_experiment_by_name(name)
     if exp is not None:
         if exp.lifecycle_stage == "deleted":
             c.restore_experiment(exp.experiment_id)
+        mark_model_training(c, exp.experiment_id)
         return exp.experiment_id
     try:
-        return c.create_experiment(name)
+        exp_id = c.create_experiment(name, tags={EXPERIMENT_KIND_TAG: EXPERIMENT_KIND})
     except Exception:  # created meanwhile by another runner
         exp = c.get_experiment_by_name(name)
         if exp is None:
             raise
-        return exp.experiment_id
+        exp_id = exp.experiment_id
+    mark_model_training(c, exp_id)
+    return exp_id
 
 
 def experiment_id(c, name: str) -> str | None:

@@ -18,9 +18,17 @@ ConfigOpt = Annotated[
         show_default=False,
     ),
 ]
+# One rule for every command: an omitted --profile is `paper`, never guessed from the store's
+# contents (a figure must not depend on which profile happened to start last).
+DEFAULT_PROFILE = "paper"
 ProfileOpt = Annotated[
     str | None,
-    typer.Option("--profile", "-p", help="Profile: paper, quick, smoke, ...", show_default=False),
+    typer.Option(
+        "--profile",
+        "-p",
+        help=f"Profile: paper, quick, smoke, ... (default: {DEFAULT_PROFILE}, for every command).",
+        show_default=False,
+    ),
 ]
 TrackingOpt = Annotated[
     str | None,
@@ -31,6 +39,15 @@ TrackingOpt = Annotated[
     ),
 ]
 GridOpt = Annotated[str, typer.Option("--grid", "-g", help="Grid name from experiments.toml.")]
+JobsOpt = Annotated[
+    int,
+    typer.Option(
+        "--jobs",
+        "-j",
+        help="Cells at once; 0 (the default) = one per CPU core.",
+        show_default=False,
+    ),
+]
 
 
 def resolve_tracking_uri(uri: str | None) -> str:

@@ -10,7 +10,7 @@ from mlflow.exceptions import MlflowException
 
 from realctl import schema
 from realctl.cli.common import ConfigOpt, GridOpt, ProfileOpt, TrackingOpt, fail
-from realctl.cli.report import resolve_store_and_profile
+from realctl.cli.report import error_line, resolve_store_and_profile
 from realctl.report import collect as col
 
 
@@ -29,14 +29,15 @@ def export(
     (eps empty for the mean baseline). Filter on status to keep finished runs only.
     """
     del config  # accepted for symmetry with the other commands
+    uri = None
     try:
         uri, profile = resolve_store_and_profile(tracking_uri, grid, profile)
         df = col.collect(uri, grid, profile, statuses=None)
+        if df.empty:
+            exp = schema.experiment_name(grid, profile)
+            raise col.NoRunsError(f"no runs with metrics in experiment {exp!r} at {uri}")
     except (col.ReportError, MlflowException) as exc:
-        raise fail(str(exc).splitlines()[0] if str(exc) else type(exc).__name__) from None
-    if df.empty:
-        exp = schema.experiment_name(grid, profile)
-        raise fail(f"no runs with metrics in experiment {exp!r} at {uri}")
+        raise fail(error_line(exc, uri, (grid,), profile)) from None
     out.parent.mkdir(parents=True, exist_ok=True)
     df.to_csv(out, index=False)
     counts = df.drop_duplicates("run_id")["status"].value_counts()

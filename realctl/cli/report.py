@@ -15,12 +15,15 @@ from enum import StrEnum
 from pathlib import Path
 from typing import Annotated
 
+import click
 import matplotlib
 import typer
 from mlflow.exceptions import MlflowException
+from typer.core import TyperGroup
 
 from realctl import schema
 from realctl.cli.common import (
+    DEFAULT_PROFILE,
     ConfigOpt,
     GridOpt,
     ProfileOpt,
@@ -35,12 +38,24 @@ from realctl.report import figures, provenance
 # so this only matters if something imports pyplot later.
 matplotlib.use("Agg")
 
+# `realctl report --help` lists the commands in the thesis's figure order, then the tables.
+COMMAND_ORDER = ("fig2", "fig3", "cosine", "fig4", "fig5", "summary", "claims", "all")
+
+
+class _InOrder(TyperGroup):
+    def list_commands(self, ctx: click.Context) -> list[str]:
+        names = super().list_commands(ctx)
+        rank = {n: i for i, n in enumerate(COMMAND_ORDER)}
+        return sorted(names, key=lambda n: (rank.get(n, len(rank)), n))
+
+
 app = typer.Typer(
-    help="Reproduce the thesis's figures from the runs in MLflow (PNG/PDF/SVG plus CSV).",
+    help="Reproduce the thesis's figures from the runs in MLflow (PNG/PDF/SVG plus CSV). "
+    "An omitted --profile is `paper`.",
     no_args_is_help=True,
+    cls=_InOrder,
 )
 
-DEFAULT_PROFILE = "paper"
 SNAPSHOT_SAMPLES = 900
 
 
@@ -90,17 +105,32 @@ def expected_seeds(
 
 
 def resolve_store_and_profile(
-    tracking_uri: str | None, grid: str, profile: str | None
+    tracking_uri: str | None, grid: str | None, profile: str | None
 ) -> tuple[str, str]:
-    """Tracking URI and profile; an omitted profile is the grid's most recently run one."""
+    """Tracking URI (checked: a missing file or a down server fails in seconds, one line) and
+    profile; an omitted profile is `DEFAULT_PROFILE` (paper), as for every command."""
+    del grid  # the default no longer depends on the store's contents
     uri = resolve_tracking_uri(tracking_uri)
     col.check_store(uri)
     if profile is None:
-        found = col.latest_profile(uri, grid)
-        profile = found or DEFAULT_PROFILE
-        why = "the most recently started run" if found else "no runs found; the default"
-        typer.echo(f"profile: {profile} ({why}; pass --profile to choose)")
+        profile = DEFAULT_PROFILE
+        typer.echo(f"profile: {profile} (the default; pass --profile to choose)")
     return uri, profile
+
+
+def error_line(
+    exc: Exception, uri: str | None, grids: tuple[str, ...] | None, profile: str | None
+) -> str:
+    """The error's first line; for "no runs", plus the profiles the store does hold."""
+    line = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+    if isinstance(exc, col.NoRunsError) and uri is not None and profile is not None:
+        try:
+            others = col.stored_profiles(uri, grids) - {profile}
+        except Exception:  # only a hint: never hide the error behind another
+            others = set()
+        if others:
+            line += f" (the store has profile(s) {', '.join(sorted(others))}: pass --profile)"
+    return line
 
 
 def _report_version() -> str:
@@ -140,15 +170,18 @@ def _curve_command(
     tracking_uri: str | None,
     config: Path | None,
 ) -> None:
+    uri = None
     try:
         uri, profile = resolve_store_and_profile(tracking_uri, grid, profile)
+        records = col.run_records(uri, grid, profile)
+        # Before the histories: a grid of another env is refused in seconds (fig4 of frozenlake).
+        figures.check_env(name, figures.FIGURE_ENV[name], records["env"].unique(), grid)
         df = col.collect(uri, grid, profile, metrics=[metric])
         if df.empty:
             raise col.NoRunsError(
                 f"no FINISHED runs with {metric!r} in experiment "
                 f"{schema.experiment_name(grid, profile)!r} at {uri}"
             )
-        records = col.run_records(uri, grid, profile)
         seeds = expected_seeds(config, grid, profile, uri)
         result = build(df, band=band.value, expected_seeds=seeds)
         # Audit exactly the curves drawn: one config per curve, code versions noted.
@@ -164,7 +197,7 @@ def _curve_command(
             runs_by_curve=by_curve,
         )
     except (col.ReportError, MlflowException) as exc:
-        raise fail(str(exc).splitlines()[0] if str(exc) else type(exc).__name__) from None
+        raise fail(error_line(exc, uri, (grid,), profile)) from None
     _write(result, out or Path("figures") / profile, name, fmt, prov, (version_warning,))
 
 
@@ -285,47 +318,38 @@ def fig3(
 ) -> None:
     """FrozenLake snapshot: members' and true p(s'|s=7,Down), adversary Q at (7, Down).
 
-    --band is accepted for symmetry and unused (one run, no band).
+    The run's snapshot at --samples or, if it has none there, the nearest one it has (with a
+    warning), as `report all` does. --band is accepted for symmetry and unused (one run).
     """
+    from realctl.report.snapshot import build_fig3
+
     del band, config
+    uri = None
     try:
         uri, profile = resolve_store_and_profile(tracking_uri, grid, profile)
-        run_id = col.find_run(uri, grid, profile, variant="real", eps=eps, seed=seed)
-        snap = col.load_snapshot(uri, run_id, schema.FROZENLAKE_SNAPSHOT.format(samples=samples))
-        title = f"REAL ε={eps:g}, seed {seed}"
-        result = figures.fig3(snap, title=title)
         records = col.run_records(uri, grid, profile)
-        prov = provenance.build(
-            "fig3",
+        f3 = build_fig3(
+            uri,
+            records,
             grid=grid,
-            profile=profile,
-            band=None,
-            tracking_uri=uri,
-            report_version=_report_version(),
-            records=records,
-            runs_by_curve={("real", eps): [run_id]},
+            eps=eps,
+            seeds=[seed],
+            samples=samples,
+            prov_kw=dict(
+                profile=profile, band=None, tracking_uri=uri, report_version=_report_version()
+            ),
         )
-        prov.curves = {f"{title} at {samples} samples": [run_id]}
     except (col.ReportError, MlflowException) as exc:
-        raise fail(str(exc).splitlines()[0] if str(exc) else type(exc).__name__) from None
-    _write(result, out or Path("figures") / profile, "fig3", fmt, prov)
+        raise fail(error_line(exc, uri, (grid,), profile)) from None
+    _write(f3.result, out or Path("figures") / profile, "fig3", fmt, f3.prov, (f3.warning,))
 
 
 # ------------------------------------------------------------------ claims, summary, all
 
 
 def _multi_grid_store(tracking_uri: str | None, profile: str | None) -> tuple[str, str]:
-    """Store and profile for the commands spanning grids; default: the most recent profile."""
-    from realctl.reproduce import latest_profile
-
-    uri = resolve_tracking_uri(tracking_uri)
-    col.check_store(uri)
-    if profile is None:
-        found = latest_profile(uri)
-        profile = found or DEFAULT_PROFILE
-        why = "the most recently started run" if found else "no runs found; the default"
-        typer.echo(f"profile: {profile} ({why}; pass --profile to choose)")
-    return uri, profile
+    """Store and profile for the commands spanning grids: the same rule as one grid's."""
+    return resolve_store_and_profile(tracking_uri, None, profile)
 
 
 ResamplesOpt = Annotated[
@@ -414,6 +438,7 @@ def claims(
     from realctl.reproduce import gather
 
     settings = _settings(resamples, rng_seed, early_fraction, margin, min_seeds)
+    uri = None
     try:
         uri, profile = _multi_grid_store(tracking_uri, profile)
         data, missing = gather(uri, profile)
@@ -421,7 +446,7 @@ def claims(
             {g: d.frame for g, d in data.items()}, settings, missing=missing
         )
     except (col.ReportError, MlflowException) as exc:
-        raise fail(str(exc).splitlines()[0] if str(exc) else type(exc).__name__) from None
+        raise fail(error_line(exc, uri, None, profile)) from None
     typer.echo(claims_mod.format_text(results, settings))
     for d in data.values():
         if d.version_warning:
@@ -448,14 +473,24 @@ def summary(
     from realctl.report import summary as summary_mod
     from realctl.reproduce import gather
 
+    uri = None
     try:
         uri, profile = _multi_grid_store(tracking_uri, profile)
         data, missing = gather(uri, profile, metrics=(figures.RETURN,))
         table = summary_mod.summarize({g: d.frame for g, d in data.items()}, band.value)
     except (col.ReportError, MlflowException) as exc:
-        raise fail(str(exc).splitlines()[0] if str(exc) else type(exc).__name__) from None
+        raise fail(error_line(exc, uri, None, profile)) from None
     if table.empty:
-        raise fail(f"no FINISHED runs with eval/return for profile {profile!r} at {uri}")
+        raise fail(
+            error_line(
+                col.NoRunsError(
+                    f"no FINISHED runs with eval/return for profile {profile!r} at {uri}"
+                ),
+                uri,
+                None,
+                profile,
+            )
+        )
     typer.echo(summary_mod.markdown_table(table))
     for grid, why in missing.items():
         typer.echo(f"note: {grid}: {why}")
@@ -478,13 +513,14 @@ def all_(
     """Every figure (PNG + PDF + CSV) for the grids in the store, summary, claims, REPORT.md."""
     from realctl.reproduce import report_all
 
+    uri = None
     try:
         uri, profile = _multi_grid_store(tracking_uri, profile)
         res = report_all(
             uri, profile, out or Path("figures") / profile, band=band.value, config=config
         )
     except (col.ReportError, MlflowException) as exc:
-        raise fail(str(exc).splitlines()[0] if str(exc) else type(exc).__name__) from None
+        raise fail(error_line(exc, uri, None, profile)) from None
     echo_all(res)
 
 

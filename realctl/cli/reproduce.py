@@ -8,7 +8,7 @@ from typing import Annotated
 
 import typer
 
-from realctl.cli.common import ConfigOpt, TrackingOpt, fail, resolve_tracking_uri
+from realctl.cli.common import ConfigOpt, JobsOpt, TrackingOpt, fail, resolve_tracking_uri
 from realctl.cli.report import Band, BandOpt, echo_all
 from realctl.grid import GridError, load
 
@@ -19,7 +19,7 @@ def reproduce(
     ] = "paper",
     config: ConfigOpt = None,
     tracking_uri: TrackingOpt = None,
-    jobs: Annotated[int, typer.Option("--jobs", "-j", help="Cells at once (default: cores).")] = 0,
+    jobs: JobsOpt = 0,
     grids: Annotated[
         str | None,
         typer.Option(

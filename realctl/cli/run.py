@@ -7,7 +7,15 @@ from typing import Annotated
 
 import typer
 
-from realctl.cli.common import ConfigOpt, ProfileOpt, TrackingOpt, fail, resolve_tracking_uri
+from realctl.cli.common import (
+    DEFAULT_PROFILE,
+    ConfigOpt,
+    JobsOpt,
+    ProfileOpt,
+    TrackingOpt,
+    fail,
+    resolve_tracking_uri,
+)
 from realctl.grid import GridError, load, parse_eps_list, parse_seeds
 from realctl.schema import format_eps
 
@@ -23,7 +31,7 @@ def run(
         str | None, typer.Option(help="Seeds replacing the grid's: 0-2 or 0,3,5.")
     ] = None,
     variants: Annotated[str | None, typer.Option(help="Only these variants: real, mean.")] = None,
-    jobs: Annotated[int, typer.Option("--jobs", "-j", help="Cells at once (default: cores).")] = 0,
+    jobs: JobsOpt = 0,
     tracking_uri: TrackingOpt = None,
     force: Annotated[bool, typer.Option(help="Rerun finished cells too.")] = False,
     retries: Annotated[int, typer.Option(help="Retry a failed cell up to N times.")] = 0,
@@ -52,13 +60,13 @@ def run(
     ] = None,
 ) -> None:
     """Run a grid (env x eps x seed, plus baselines); finished cells are skipped."""
-    from realctl.api import grid_status, run_grid
+    from realctl.api import cuda_problem, grid_status, run_grid
     from realctl.progress import make_display
     from realctl.ray_runner import RayBackendError, check_ray_options  # ray itself: lazily
     from realctl.runner import START_METHODS, RunOptions, default_start_method
     from realctl.store import StoreError
 
-    profile = profile or "paper"
+    profile = profile or DEFAULT_PROFILE
     try:
         exps = load(config)
         eps_t = parse_eps_list(eps, "--eps") if eps is not None else None
@@ -92,6 +100,11 @@ def run(
             raise GridError("", "--start-method", "is only used with --backend local")
     except GridError as err:
         raise fail(str(err)) from None
+    if backend == "local":  # a Ray cluster's nodes may have GPUs the head lacks
+        where = "--device" if device is not None else f"grids.{grid}.params.device"
+        problem = cuda_problem(cells, where)
+        if problem:
+            raise fail(problem)
     uri = resolve_tracking_uri(tracking_uri)
     if backend == "ray":
         problem = check_ray_options(uri, address)

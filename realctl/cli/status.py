@@ -4,10 +4,12 @@ from __future__ import annotations
 
 import shlex
 
+import typer
 from rich.console import Console
 from rich.table import Table
 
 from realctl.cli.common import (
+    DEFAULT_PROFILE,
     ConfigOpt,
     GridOpt,
     ProfileOpt,
@@ -17,6 +19,8 @@ from realctl.cli.common import (
 )
 from realctl.grid import GridError, load
 from realctl.schema import TAG_FAILURE, TAG_ITERATION, format_eps
+
+INCOMPLETE = 3  # `realctl status`'s exit code when some cell is not finished
 
 STYLE = {
     "FINISHED": "green",
@@ -33,10 +37,14 @@ def status(
     profile: ProfileOpt = None,
     tracking_uri: TrackingOpt = None,
 ) -> None:
-    """Show each cell of a grid: finished, failed, killed, running or missing."""
+    """Show each cell of a grid: finished, failed, killed, running or missing.
+
+    Exit 0 when every cell is finished, 3 when some are not (so scripts can tell), 2 on bad
+    input or an unreachable store. A read: a store that does not exist is not created.
+    """
     from realctl.api import grid_status
 
-    profile = profile or "paper"
+    profile = profile or DEFAULT_PROFILE
     try:
         exps = load(config)
         exps.grid(grid, profile)
@@ -85,3 +93,4 @@ def status(
         if tracking_uri:
             cmd += ["--tracking-uri", tracking_uri]
         console.print("to complete it: " + shlex.join(cmd))
+        raise typer.Exit(INCOMPLETE)

@@ -61,9 +61,12 @@ class NoRunsError(ReportError):
 
 
 def check_store(tracking_uri: str) -> None:
-    """Raise `NoRunsError` if ``tracking_uri`` is a sqlite file that does not exist.
+    """Check a store before reading it; raise `ReportError` (one line) if it cannot be read.
 
-    Opening a missing sqlite store would silently create an empty database in its place.
+    A sqlite file that does not exist raises `NoRunsError`: opening it would silently create an
+    empty database in its place. A tracking server gets a TCP connect first, so a down server
+    fails in seconds ("cannot open the tracking store ...: Connection refused") instead of after
+    MLflow's ~4 minutes of HTTP retries.
     """
     if tracking_uri.startswith("sqlite:///"):
         path = Path(tracking_uri.removeprefix("sqlite:///"))
@@ -71,6 +74,13 @@ def check_store(tracking_uri: str) -> None:
             raise NoRunsError(
                 f"no MLflow store at {path} (run a grid first, or pass --tracking-uri)"
             )
+    elif tracking_uri.startswith(("http://", "https://")):
+        from realctl.store import StoreError, check_reachable
+
+        try:
+            check_reachable(tracking_uri)
+        except StoreError as err:
+            raise ReportError(str(err)) from None
 
 
 def _quote(value: str) -> str:
@@ -248,6 +258,19 @@ def latest_profile(tracking_uri: str, grid: str) -> str | None:
         return tags[schema.TAG_PROFILE]
     names = {e.experiment_id: e.name for e in exps}
     return names[runs[0].info.experiment_id].split("/", 1)[1]
+
+
+def stored_profiles(tracking_uri: str, grids: Iterable[str] | None = None) -> set[str]:
+    """The profiles that have a ``"<grid>/<profile>"`` experiment for any of ``grids`` (None:
+    any grid); for the hint after "no runs" at the default profile."""
+    client = MlflowClient(tracking_uri)
+    wanted = None if grids is None else set(grids)
+    out = set()
+    for exp in client.search_experiments():
+        grid, sep, profile = exp.name.partition("/")
+        if sep and (wanted is None or grid in wanted):
+            out.add(profile)
+    return out
 
 
 def _eps_key(eps: float | None) -> float | None:

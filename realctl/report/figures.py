@@ -13,15 +13,24 @@ fig3 CSV layout: ``panel, label, member, s_next, value`` (panel "a": p(s'|s,a) p
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import re
+from collections.abc import Iterable, Sequence
 from typing import NamedTuple
 
 import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 
-from realctl.report.collect import Curve, NoRunsError, curves_in, missing_seeds_in, select_curve
+from realctl.report.collect import (
+    Curve,
+    NoRunsError,
+    ReportError,
+    curves_in,
+    missing_seeds_in,
+    select_curve,
+)
 from realctl.report.plots import (
+    Bounds,
     aggregate,
     curve_label,
     plot_adversary_q,
@@ -36,6 +45,58 @@ COSINE = "model/cosine"
 CURVE_COLUMNS = ("panel", "variant", "eps", "label", "step", "mean", "lo", "hi", "n_seeds")
 FIG3_COLUMNS = ("panel", "label", "member", "s_next", "value")
 FROZENLAKE_DOWN = 1  # gymnasium FrozenLake actions: 0 Left, 1 Down, 2 Right, 3 Up
+
+
+# The possible range of each figure's metric, per env: bands are clipped to it (a success rate's
+# mean - std can fall below 0). CartPole-v1's return is the number of steps, 0..500; a
+# Pendulum-v1 step costs -16.3..0, so a return is <= 0; cosine similarity of two probability
+# vectors is in [0, 1].
+BOUNDS: dict[tuple[str, str], Bounds] = {
+    ("frozenlake", RETURN): (0.0, 1.0),
+    ("frozenlake", COSINE): (0.0, 1.0),
+    ("cartpole", RETURN): (0.0, 500.0),
+    ("pendulum", RETURN): (None, 0.0),
+}
+
+
+# The env whose runs each figure draws (a figure refuses a grid of another env).
+FIGURE_ENV = {
+    "fig2": "frozenlake",
+    "fig3": "frozenlake",
+    "cosine": "frozenlake",
+    "fig4": "cartpole",
+    "fig5": "pendulum",
+}
+
+
+class WrongEnvError(ReportError):
+    """The runs are of another env than the figure draws (fig4 of a FrozenLake grid)."""
+
+
+def env_family(env: str) -> str:
+    """``"frozenlake"`` for the tag values ``frozenlake`` and ``FrozenLake-v1`` alike."""
+    return re.sub(r"-v\d+$", "", str(env)).lower()
+
+
+def check_env(name: str, env: str, envs: Iterable[str], grid: str | None = None) -> None:
+    """Raise `WrongEnvError` (one line) unless every run's env in ``envs`` is ``env``."""
+    found = sorted({env_family(e) for e in envs if isinstance(e, str) and e} - {env})
+    if found:
+        where = f"grid {grid!r}" if grid else "the runs"
+        raise WrongEnvError(
+            f"{name} draws {env} runs, but {where} holds {', '.join(found)} runs "
+            f"(pass --grid with a {env} grid)"
+        )
+
+
+def _band_note(band: str, bounds: Bounds | None) -> str:
+    if bounds is None:
+        return f"band: {band}"
+    lo, hi = (
+        ("-∞" if bounds[0] is None else f"{bounds[0]:g}"),
+        ("∞" if bounds[1] is None else f"{bounds[1]:g}"),
+    )
+    return f"band: {band}, clipped to [{lo}, {hi}]"
 
 
 class FigureResult(NamedTuple):
@@ -83,20 +144,35 @@ def _two_panel(
     xlabel: str,
     ylabel: str,
     suptitle: str,
+    name: str,
+    env: str,
 ) -> FigureResult:
-    """(a) REAL at every eps; (b) REAL at ``compare_eps`` vs the mean baseline."""
+    """(a) REAL at every eps; (b) REAL at ``compare_eps`` vs the mean baseline.
+
+    Refuses (`WrongEnvError`) runs of another env than ``env``; bands are clipped to
+    ``BOUNDS[(env, metric)]``.
+    """
+    check_env(name, env, df["env"].unique())
+    bounds = BOUNDS.get((env, metric))
     curves_a = _real(eps_values)
     curves_b = [("real", float(compare_eps)), BASELINE]
     _require(df, metric, curves_a + curves_b)
-    agg_a = aggregate(df, metric, band, curves=curves_a)
-    agg_b = aggregate(df, metric, band, curves=curves_b)
+    agg_a = aggregate(df, metric, band, curves=curves_a, bounds=bounds)
+    agg_b = aggregate(df, metric, band, curves=curves_b, bounds=bounds)
     fig = Figure(figsize=(10, 4), layout="constrained")
     ax_a, ax_b = fig.subplots(1, 2, sharey=True)
-    plot_curves(ax_a, agg_a, xlabel=xlabel, ylabel=ylabel, title="(a) REAL instances")
+    integer_x = xlabel == "iteration"
     plot_curves(
-        ax_b, agg_b, xlabel=xlabel, title=f"(b) {curve_label('real', compare_eps)} vs baseline"
+        ax_a, agg_a, xlabel=xlabel, ylabel=ylabel, title="(a) REAL instances", integer_x=integer_x
     )
-    fig.suptitle(f"{suptitle} (band: {band})")
+    plot_curves(
+        ax_b,
+        agg_b,
+        xlabel=xlabel,
+        title=f"(b) {curve_label('real', compare_eps)} vs baseline",
+        integer_x=integer_x,
+    )
+    fig.suptitle(f"{suptitle} ({_band_note(band, bounds)}; n = seeds per curve)")
     data = pd.concat([agg_a.assign(panel="a"), agg_b.assign(panel="b")], ignore_index=True)
     all_curves = list(dict.fromkeys(curves_a + curves_b))
     return FigureResult(
@@ -127,6 +203,8 @@ def fig2(
         xlabel="real env samples",
         ylabel="success rate (eval/return)",
         suptitle="FrozenLake",
+        name="fig2",
+        env="frozenlake",
     )
 
 
@@ -149,6 +227,8 @@ def fig4(
         xlabel="iteration",
         ylabel="average return",
         suptitle="CartPole",
+        name="fig4",
+        env="cartpole",
     )
 
 
@@ -171,6 +251,8 @@ def fig5(
         xlabel="iteration",
         ylabel="average return",
         suptitle="Pendulum",
+        name="fig5",
+        env="pendulum",
     )
 
 
@@ -186,13 +268,15 @@ def cosine(
     One curve per REAL eps (default: every eps present in ``df``; ``eps_values`` forces a list,
     so an absent instance is reported missing) and the baseline.
     """
+    check_env("cosine", "frozenlake", df["env"].unique())
+    bounds = BOUNDS[("frozenlake", COSINE)]
     sub = df[df["metric"] == COSINE]
     if eps_values is None:
         curves = [c for c in curves_in(sub) if c != BASELINE] + [BASELINE]
     else:
         curves = _real(eps_values) + [BASELINE]
     _require(df, COSINE, curves)
-    agg = aggregate(df, COSINE, band, curves=curves)
+    agg = aggregate(df, COSINE, band, curves=curves, bounds=bounds)
     fig = Figure(figsize=(6, 4), layout="constrained")
     ax = fig.subplots()
     plot_curves(
@@ -200,7 +284,7 @@ def cosine(
         agg,
         xlabel="real env samples",
         ylabel="cosine similarity to true model",
-        title=f"FrozenLake: model accuracy (band: {band})",
+        title=f"FrozenLake: model accuracy ({_band_note(band, bounds)})",
     )
     data = agg.assign(panel="a")[list(CURVE_COLUMNS)]
     return FigureResult(fig, data, seed_warning(df, COSINE, curves, expected_seeds))

@@ -12,6 +12,7 @@ from collections.abc import Iterable, Sequence
 import numpy as np
 import pandas as pd
 from matplotlib.axes import Axes
+from matplotlib.ticker import MaxNLocator
 
 from realctl.report.collect import Curve, curves_in, select_curve
 
@@ -60,12 +61,16 @@ def _t_quantile(n: int) -> float:
     return float(t.ppf(0.975, n - 1)) if n > 1 else float("nan")
 
 
+Bounds = tuple[float | None, float | None]
+
+
 def aggregate(
     df: pd.DataFrame,
     metric: str,
     band: str = "std",
     *,
     curves: Iterable[Curve] | None = None,
+    bounds: Bounds | None = None,
 ) -> pd.DataFrame:
     """Mean over seeds and a band per (curve, step) of ``metric`` from a tidy frame.
 
@@ -77,7 +82,9 @@ def aggregate(
     Bands, over the n seeds that have a point at that step (sample statistics, ddof=1):
     ``std``: mean +- std; ``sem``: mean +- std/sqrt(n); ``ci95``: mean +- t(0.975, n-1) * sem.
     With one seed the band is NaN (nothing to shade). Several runs of the same seed (a stale
-    rerun) are averaged into one seed first, so they never count twice.
+    rerun) are averaged into one seed first, so they never count twice. ``bounds`` = (low, high),
+    either None for unbounded, is the metric's possible range: ``lo`` and ``hi`` are clipped to
+    it (a success rate's mean - std can be below 0; the band must not show impossible values).
     """
     if band not in BANDS:
         raise ValueError(f"band must be one of {', '.join(BANDS)}, not {band!r}")
@@ -96,6 +103,9 @@ def aggregate(
             half = stats["sd"] / np.sqrt(stats["n_seeds"])
             if band == "ci95":
                 half = half * stats["n_seeds"].map(_t_quantile)
+        lo, hi = stats["mean"] - half, stats["mean"] + half
+        if bounds is not None:
+            lo, hi = lo.clip(bounds[0], bounds[1]), hi.clip(bounds[0], bounds[1])
         variant, eps = curve
         part = pd.DataFrame(
             {
@@ -104,8 +114,8 @@ def aggregate(
                 "label": curve_label(variant, eps),
                 "step": stats.index.to_numpy(dtype=np.int64),
                 "mean": stats["mean"].to_numpy(),
-                "lo": (stats["mean"] - half).to_numpy(),
-                "hi": (stats["mean"] + half).to_numpy(),
+                "lo": lo.to_numpy(),
+                "hi": hi.to_numpy(),
                 "n_seeds": stats["n_seeds"].to_numpy(dtype=np.int64),
             }
         )
@@ -133,17 +143,28 @@ def plot_curves(
     title: str | None = None,
     legend: bool = True,
     alpha: float = 0.2,
+    integer_x: bool = False,
 ) -> Axes:
     """Draw each curve of ``agg`` (from `aggregate`) as a mean line with a shaded lo..hi band.
 
-    Curves are drawn in the frame's order, coloured per eps (`curve_color`).
+    Curves are drawn in the frame's order, coloured per eps (`curve_color`); each legend entry
+    says over how many seeds its curve is (``n=10``, or ``n=8-10`` where seeds end early).
+    ``integer_x``: ticks at whole steps only (iterations).
     """
     for label, rows in agg.groupby("label", sort=False):
         first = rows.iloc[0]
         eps = None if pd.isna(first["eps"]) else float(first["eps"])
         color = curve_color(first["variant"], eps)
         x = rows["step"].to_numpy()
-        ax.plot(x, rows["mean"].to_numpy(dtype=float), color=color, label=label, linewidth=1.6)
+        n_lo, n_hi = int(rows["n_seeds"].min()), int(rows["n_seeds"].max())
+        n = f"n={n_hi}" if n_lo == n_hi else f"n={n_lo}-{n_hi}"
+        ax.plot(
+            x,
+            rows["mean"].to_numpy(dtype=float),
+            color=color,
+            label=f"{label} ({n})",
+            linewidth=1.6,
+        )
         lo, hi = rows["lo"].to_numpy(dtype=float), rows["hi"].to_numpy(dtype=float)
         ax.fill_between(x, lo, hi, color=color, alpha=alpha, linewidth=0)
     if xlabel:
@@ -154,6 +175,8 @@ def plot_curves(
         ax.set_title(title)
     if legend and not agg.empty:
         ax.legend(frameon=False, fontsize="small")
+    if integer_x:
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     return style_ax(ax)
 
 
