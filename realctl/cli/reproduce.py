@@ -40,6 +40,7 @@ def reproduce(
     from realctl.report.collect import ReportError
     from realctl.reproduce import THESIS_GRIDS
     from realctl.reproduce import reproduce as run_all
+    from realctl.store import StoreError
 
     try:
         exps = load(config)
@@ -69,7 +70,7 @@ def reproduce(
     except KeyboardInterrupt:  # between grids or while reporting: the runner had no handler
         typer.echo("interrupted; run the same command again to resume", err=True)
         raise typer.Exit(130) from None
-    except ReportError as exc:
+    except (ReportError, StoreError) as exc:  # StoreError: a down server, at the first grid
         raise fail(str(exc).splitlines()[0]) from None
     for line in res.failed:
         typer.echo(f"  FAILED {line}", err=True)

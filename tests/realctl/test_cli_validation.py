@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import socket
+import time
+
 import pytest
 from typer.testing import CliRunner
 
@@ -66,3 +69,88 @@ def test_unreachable_server_is_one_line(tmp_path):
         assert res.exit_code == 2, res.output
         assert "cannot open the tracking store http://127.0.0.1:9" in res.output
         assert "Traceback" not in res.output
+
+
+def _closed_port() -> int:
+    """A loopback port nothing listens on (bound once, then released): connect is refused."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+READERS = [
+    ["report", "fig2"],
+    ["report", "fig3"],
+    ["report", "cosine"],
+    ["report", "fig4"],
+    ["report", "fig5"],
+    ["report", "summary"],
+    ["report", "claims"],
+    ["report", "all"],
+    ["export", "--grid", "frozenlake", "--out", "runs.csv"],
+    ["status", "--grid", "frozenlake"],
+    ["reproduce", "--profile", "smoke", "--grids", "frozenlake"],
+]
+
+
+@pytest.mark.parametrize("cmd", READERS, ids=[" ".join(c[:2]) for c in READERS])
+def test_every_reader_fails_fast_on_a_down_server(tmp_path, monkeypatch, cmd):
+    # Before: readers went through MLflow's HTTP retries (~4 minutes, then a raw urllib3 line).
+    monkeypatch.chdir(tmp_path)
+    uri = f"http://127.0.0.1:{_closed_port()}"
+    t0 = time.monotonic()
+    res = cli.invoke(app, [*cmd, "--tracking-uri", uri])
+    took = time.monotonic() - t0
+    assert res.exit_code == 2, res.output
+    lines = [ln for ln in res.output.splitlines() if ln.strip() and not ln.startswith("profile:")]
+    assert lines == [f"error: cannot open the tracking store {uri}: Connection refused"], lines
+    assert took < 20, took
+    assert list(tmp_path.iterdir()) == []  # nothing written
+
+
+def test_device_cuda_without_cuda_is_refused_before_any_cell(tmp_path):
+    import torch
+
+    if torch.cuda.is_available():
+        pytest.skip("this torch has CUDA: the check passes")
+    uri = uri_for(tmp_path)
+    args = ["run", "--grid", "cartpole", "--profile", "smoke", "--tracking-uri", uri]
+    res = cli.invoke(app, [*args, "--device", "cuda"])
+    assert res.exit_code == 2, res.output
+    assert "--device: cuda requested but" in res.output and "CPU-only" in res.output
+    assert list(tmp_path.iterdir()) == []  # no store, no FAILED runs
+    # Where a toml asks for cuda, the message names the key instead.
+    cfg = tmp_path / "experiments.toml"
+    cfg.write_text(
+        '[grids.cp]\nenv = "cartpole"\neps = [0.0]\nseeds = "0"\n'
+        '[grids.cp.params]\ndevice = "cuda"\niterations = 1\n'
+    )
+    res = cli.invoke(app, ["run", "--grid", "cp", "--config", str(cfg), "--tracking-uri", uri])
+    assert res.exit_code == 2 and "grids.cp.params.device: cuda requested" in res.output
+    assert not (tmp_path / "mlflow.db").exists()
+
+
+def test_status_of_an_empty_folder_creates_nothing_and_exits_3(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    cfg = write_probe(tmp_path)
+    res = cli.invoke(app, ["status", "--grid", "probe", "--config", str(cfg)])
+    assert res.exit_code == 3, res.output  # incomplete grid: every cell missing
+    assert "6 missing of 6" in res.output
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["experiments.toml"]
+
+
+def test_version_and_help_texts():
+    from realctl import __version__
+
+    res = cli.invoke(app, ["--version"])
+    assert res.exit_code == 0 and res.output.startswith(f"realctl {__version__}")
+    res = cli.invoke(app, ["run", "--help"], env={"COLUMNS": "200"})
+    assert "0 (the default) = one per CPU core" in res.output
+    assert "[default: 0]" not in res.output
+    for cmd in (["status"], ["report", "fig2"], ["report", "all"], ["export"], ["run"]):
+        res = cli.invoke(app, [*cmd, "--help"], env={"COLUMNS": "200"})
+        assert "default: paper, for every command" in res.output, cmd
+    res = cli.invoke(app, ["report", "--help"], env={"COLUMNS": "200"})
+    order = ["fig2", "fig3", "cosine", "fig4", "fig5", "summary", "claims", "all"]
+    at = [res.output.index(f"│ {name} ") for name in order]
+    assert at == sorted(at), res.output
