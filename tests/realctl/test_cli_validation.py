@@ -145,8 +145,9 @@ def test_version_and_help_texts():
     res = cli.invoke(app, ["--version"])
     assert res.exit_code == 0 and res.output.startswith(f"realctl {__version__}")
     res = cli.invoke(app, ["run", "--help"], env={"COLUMNS": "200"})
-    assert "0 (the default) = one per CPU core" in res.output
-    assert "[default: 0]" not in res.output
+    jobs = [ln for ln in res.output.splitlines() if "--jobs" in ln]
+    assert len(jobs) == 1 and "0 (the default) = one per CPU core." in jobs[0], jobs
+    assert "[default" not in jobs[0]  # was "(default: cores). [default: 0]"
     for cmd in (["status"], ["report", "fig2"], ["report", "all"], ["export"], ["run"]):
         res = cli.invoke(app, [*cmd, "--help"], env={"COLUMNS": "200"})
         assert "default: paper, for every command" in res.output, cmd
