@@ -14,7 +14,7 @@ from typer.testing import CliRunner
 from realctl import schema
 from realctl.cli.main import app
 from realctl.report import collect as col
-from realctl.report import figures, plots
+from realctl.report import figures, plots, provenance
 from tests.realctl import fake_store
 
 runner = CliRunner()
@@ -357,3 +357,114 @@ def test_cli_empty_or_missing_store_exits_2(store, tmp_path):
         assert "Traceback" not in res.output and "error:" in res.output
         assert not isinstance(res.exception, Exception) or isinstance(res.exception, SystemExit)
     assert not (tmp_path / "absent.db").exists()  # reading never creates a store
+
+
+# --- issue 14: env checks, fig3's nearest snapshot, bands in range, n per curve, defaults ------
+
+
+@pytest.mark.parametrize(
+    ("name", "grid", "words"),
+    [
+        ("fig4", "frozenlake", "fig4 draws cartpole runs, but grid 'frozenlake' holds frozenlake"),
+        ("fig2", "cartpole", "fig2 draws frozenlake runs, but grid 'cartpole' holds cartpole"),
+        ("cosine", "pendulum", "cosine draws frozenlake runs, but grid 'pendulum' holds pendulum"),
+        ("fig5", "cartpole", "fig5 draws pendulum runs"),
+        ("fig3", "cartpole", "fig3 draws frozenlake runs"),
+    ],
+)
+def test_cli_figure_refuses_a_grid_of_another_env(store, tmp_path, name, grid, words):
+    # Before: fig4 --grid frozenlake drew success rates titled "CartPole" and exited 0.
+    args = ["report", name, "--grid", grid, "--profile", "paper", "--tracking-uri", store.uri]
+    res = runner.invoke(app, [*args, "--out", str(tmp_path / "o")])
+    assert res.exit_code == 2, res.output
+    errors = [ln for ln in res.output.splitlines() if ln.startswith("error:")]
+    assert len(errors) == 1 and words in errors[0], res.output
+    assert not (tmp_path / "o").exists()
+
+
+def test_cli_fig3_falls_back_to_the_nearest_snapshot_like_report_all(store, tmp_path):
+    # The fake runs have a snapshot at 900 only; before, --samples 500 failed with "no artifact".
+    res = runner.invoke(
+        app,
+        ["report", "fig3", "--tracking-uri", store.uri, "--samples", "500", "--out", str(tmp_path)],
+    )
+    assert res.exit_code == 0, res.output
+    assert "no snapshot at 500 samples (frozenlake_500.npz); shown at 900 (the nearest)" in (
+        res.output
+    )
+    got = pd.read_csv(tmp_path / "fig3.csv")
+    snap = fake_store.snapshot_arrays(0, 0.0, 900)
+    np.testing.assert_allclose(got[got["panel"] == "b"]["value"], snap["q_adv"][7, 1])
+    side = provenance.read_sidecar(tmp_path / "fig3.csv")
+    assert list(side["curves"]) == ["REAL ε=0, seed 0 at 900 samples"]
+
+
+def _tidy(env: str, metric: str, values: dict[int, list[float]], steps=(0, 1)) -> pd.DataFrame:
+    """A tidy frame of one REAL ε=0 curve and the baseline: {seed: [value per step]}."""
+    rows = []
+    for variant, eps in (("real", 0.0), ("mean", np.nan)):
+        for seed, vals in values.items():
+            for step, v in zip(steps, vals, strict=True):
+                rows.append((env, variant, eps, seed, metric, step, v, f"{variant}{seed}"))
+    cols = ["env", "variant", "eps", "seed", "metric", "step", "value", "run_id"]
+    df = pd.DataFrame(rows, columns=cols)
+    return df.assign(grid=env, profile="paper", status="FINISHED")
+
+
+@pytest.mark.parametrize(
+    ("build", "env", "values", "low", "high"),
+    [
+        (figures.fig2, "frozenlake", {0: [0.0, 1.0], 1: [1.0, 1.0], 2: [0.0, 0.9]}, 0.0, 1.0),
+        (figures.fig4, "cartpole", {0: [10.0, 500.0], 1: [490.0, 500.0]}, 0.0, 500.0),
+        (figures.fig5, "pendulum", {0: [-1.0, -900.0], 1: [-0.5, -1.0]}, None, 0.0),
+    ],
+)
+def test_bands_are_clipped_to_the_metrics_range(build, env, values, low, high):
+    df = _tidy(env, figures.RETURN, values)
+    raw = plots.aggregate(df, figures.RETURN, "std")
+    outside = (raw["lo"] < (low if low is not None else -np.inf)) | (raw["hi"] > high)
+    assert outside.any()  # the unclipped std band leaves the range: the case being fixed
+    res = build(df, eps_values=(0.0,), compare_eps=0.0)
+    assert (res.data["hi"] <= high).all()
+    if low is not None:
+        assert (res.data["lo"] >= low).all()
+    # The mean is untouched; only the band is clipped, and the figure says so.
+    np.testing.assert_allclose(res.data["mean"].to_numpy()[:2], raw["mean"].to_numpy()[:2])
+    assert "clipped to [" in res.figure.get_suptitle()
+
+
+def test_legend_says_seeds_per_curve_and_iterations_get_integer_ticks(store):
+    df = col.collect(store.uri, "frozenlake", "paper", metrics=["eval/return"])
+    res = figures.fig2(df)
+    ax_a = res.figure.axes[0]
+    labels = [t.get_text() for t in ax_a.get_legend().get_texts()]
+    assert "REAL ε=0 (n=3)" in labels and "REAL ε=0.9 (n=2)" in labels, labels
+    # Two iterations: the default locator would put ticks at 1.0, 1.2, ..., 2.0.
+    two = _tidy("cartpole", figures.RETURN, {0: [10.0, 20.0], 1: [12.0, 30.0]}, steps=(1, 2))
+    fig = figures.fig4(two, eps_values=(0.0,), compare_eps=0.0).figure
+    for ax in fig.axes:
+        ticks = [t for t in ax.get_xticks() if 1 <= t <= 2]
+        assert ticks and all(float(t).is_integer() for t in ticks), ticks
+
+
+def test_default_profile_is_paper_whatever_ran_last(store, tmp_path):
+    # A newer quick run in the store: before, `report fig2` without --profile switched to quick.
+    db = tmp_path / "mlflow.db"
+    shutil.copyfile(store.root / "mlflow.db", db)
+    uri = f"sqlite:///{db}"
+    c = MlflowClient(uri)
+    exp = c.get_experiment_by_name("frozenlake/quick").experiment_id
+    tags = {schema.TAG_GRID: "frozenlake", schema.TAG_PROFILE: "quick", schema.TAG_VARIANT: "real"}
+    rid = c.create_run(exp, tags={**tags, schema.TAG_EPS: "0.0", schema.TAG_SEED: "1"}).info.run_id
+    c.log_metric(rid, "eval/return", 0.5, step=0)
+    c.set_terminated(rid)
+    assert col.latest_profile(uri, "frozenlake") == "quick"
+    res = runner.invoke(app, ["report", "fig2", "--tracking-uri", uri, "--out", str(tmp_path)])
+    assert res.exit_code == 0, res.output
+    assert "profile: paper (the default; pass --profile to choose)" in res.output
+    assert provenance.read_sidecar(tmp_path / "fig2.csv")["profile"] == "paper"
+    # A profile with no runs says which profiles the store does hold.
+    res = runner.invoke(
+        app, ["report", "fig2", "--tracking-uri", uri, "--profile", "smoke", "--out", str(tmp_path)]
+    )
+    assert res.exit_code == 2 and "the store has profile(s) paper, quick" in res.output
