@@ -103,7 +103,8 @@ class LiveDisplay:
             table.add_row(j.cell.name, it, _fmt(now - j.started), _fmt(e) if e is not None else "?")
         # The status line is its own renderable, as wide as the terminal (a table title wraps
         # at the table's width); on a narrow terminal it is cut with an ellipsis, not wrapped.
-        line = Text.from_markup(head, overflow="ellipsis", no_wrap=True)
+        line = Text.from_markup(head, overflow="ellipsis")
+        line.no_wrap = True
         self.live.update(Group(line, table))
 
 

@@ -4,8 +4,9 @@
    local backend stores for the same cells (same seeds), and status/export read the server.
 2. A Ray worker killed mid-grid fails that attempt only; `--retries 1` completes the grid.
 3. Ctrl-C cancels the tasks and marks their runs KILLED; the same command resumes.
-4. `realctl ui` in headless Chromium: the runs table lists each run with its eps and seed, and
-   a chart of `eval/return`; screenshots in artifacts/.
+4. `realctl ui` in headless Chromium: its runs URL opens MLflow's model-training view with eps,
+   seed and variant as columns; its curves URL groups the runs by instance in the chart view
+   (a chart of `eval/return`); screenshots in artifacts/.
 """
 
 from __future__ import annotations
@@ -296,28 +297,35 @@ def test_ui_lists_runs_and_charts_eval_return(local_smoke, tmp_path):
         )
         try:
             found = wait_for(
-                lambda: re.search(r"(http://\S+/#/experiments/\d+/runs)", tail(log, 200)),
+                lambda: re.search(
+                    r"runs\s+(http://\S+/#/experiments/\d+/runs\S*)\n.*curves\s+(http://\S+)",
+                    tail(log, 200),
+                ),
                 120,
-                "realctl ui's runs URL",
+                "realctl ui's runs and curves URLs",
                 proc,
                 log,
             )
-            url = found.group(1)
+            runs_url, curves_url = found.group(1), found.group(2)
             wait_for(lambda: http_ok(f"http://127.0.0.1:{port}/"), 180, "mlflow ui", proc, log)
-            _browse(sync_playwright, url)
+            wait_for(lambda: "MLflow UI ready" in tail(log, 200), 60, "ready line", proc, log)
+            assert "Creating initial MLflow" not in tail(log, 200)  # MLflow's log stays out
+            _browse(sync_playwright, runs_url, curves_url)
         finally:
             stop(proc)
 
 
-def _browse(sync_playwright, url: str) -> None:
-    """Open the runs table, show eps and seed columns, then the charts; screenshot both."""
+def _browse(sync_playwright, runs_url: str, curves_url: str) -> None:
+    """The printed runs URL opens MLflow's model-training view with eps, seed and variant as
+    columns (no clicks: realctl's shared view); the curves URL groups the runs by instance in
+    the chart view. Screenshot both."""
     ARTIFACTS.mkdir(parents=True, exist_ok=True)
     with sync_playwright() as p:
         browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_FLAGS, headless=True)
         try:
             page = browser.new_page(viewport={"width": 1600, "height": 1000})
             page.set_default_timeout(90_000)  # the first load compiles a large bundle
-            page.goto(url)  # straight to the runs table: a new browser lands on GenAI overview
+            page.goto(runs_url)  # a new browser would otherwise land on the GenAI overview
             names = [
                 schema.run_name("frozenlake", "real", eps, seed)
                 for eps in (0.0, 0.3, 0.6, 0.9)
@@ -325,36 +333,31 @@ def _browse(sync_playwright, url: str) -> None:
             ] + [schema.run_name("frozenlake", "mean", None, seed) for seed in (0, 1)]
             for name in names:
                 page.get_by_text(name, exact=True).first.wait_for()
+            # Model training, not GenAI: the sidebar has Runs and Models, no GenAI pages.
+            for genai in ("Overview", "Evaluation runs", "Judges", "Prompts"):
+                assert page.get_by_text(genai, exact=True).count() == 0, genai
+            assert page.get_by_text("Models", exact=True).count() >= 1
             assistant = page.get_by_role("button", name="Close")
-            if assistant.count():  # the MLflow Assistant side panel hides half the table
+            if assistant.count():  # the MLflow Assistant panel: a per-browser setting
                 assistant.first.click()
-            # Add the eps and seed params as columns (Columns > search > tick the param).
-            page.get_by_role("button", name="Columns", exact=True).click()
-            search = page.get_by_placeholder("Search columns")
-            for param in ("eps", "seed"):
-                search.fill(param)
-                node = page.locator("[role=dialog] [class*=tree-treenode]").filter(
-                    has_text=re.compile(f"^{param}$")
-                )
-                node.first.locator("[class*=tree-checkbox]").first.click()
-            page.keyboard.press("Escape")
+            headers = {t.strip() for t in page.locator("[role=columnheader]").all_inner_texts()}
+            assert {"eps", "seed", "variant"} <= headers, headers
             # ag-grid splits a row into pinned and scrolling parts sharing a row-index.
-            for name, eps, seed in [
-                ("frozenlake-real-eps0.3-s1", "0.3", "1"),
-                ("frozenlake-mean-s0", "none", "0"),
+            for name, eps, seed, variant in [
+                ("frozenlake-real-eps0.3-s1", "0.3", "1", "real"),
+                ("frozenlake-mean-s0", "none", "0", "mean"),
             ]:
                 row = page.get_by_role("row").filter(has_text=name).first
                 index = row.get_attribute("row-index")
                 cells = page.locator(f"[role=row][row-index='{index}'] [role=gridcell]")
                 texts = [t.strip() for t in cells.all_inner_texts()]
-                assert texts[-2:] == [eps, seed], (name, texts)
+                assert texts[-3:] == [eps, seed, variant], (name, texts)
             page.screenshot(path=str(ARTIFACTS / "ui-runs.png"))
-            # The chart view of the same runs, narrowed to eval/return.
-            radio = page.locator("input[name=runs-view-mode][value=CHART]")
-            radio.locator("xpath=ancestor::label[1]").click()
+            # The chart view: one group per instance (variant, eps), each drawn as its mean.
+            page.goto(curves_url)
+            page.get_by_text(re.compile(r"^Group: variant: real, eps: 0\.3")).first.wait_for()
             page.get_by_placeholder("Search metric charts").fill("eval/return")
-            chart = page.get_by_text("eval/return", exact=True).first
-            chart.wait_for()
+            page.get_by_text("eval/return", exact=True).first.wait_for()
             time.sleep(2)  # let the plot finish drawing its lines
             page.screenshot(path=str(ARTIFACTS / "ui.png"))
         finally:
