@@ -69,8 +69,9 @@ def experiment_urls(base: str, exp_id: str) -> tuple[str, str]:
 
 
 def ui_urls(uri: str, host: str, port: int, grid: str | None) -> list[str]:
-    """The UI's address and, for each grid experiment in the store, its runs table and its
-    grouped curves; tags each experiment as model training with realctl's shared views."""
+    """The lines `realctl ui` prints: the UI's address and, for each grid experiment in the
+    store, its runs table and its grouped curves (or what to do on a store without any).
+    Tags each experiment as model training with realctl's shared views."""
     from realctl import store
 
     base = f"http://{host}:{port}"
@@ -83,6 +84,12 @@ def ui_urls(uri: str, host: str, port: int, grid: str | None) -> list[str]:
             runs, curves = experiment_urls(base, exp.experiment_id)
             urls.append(f"{name}: runs   {runs}")
             urls.append(f"{name}: curves {curves}")
+    if len(urls) == 1:
+        which = f"grid {grid!r}" if grid else "grid"
+        urls.append(
+            f"the store at {uri} has no {which} experiments yet; fill it with e.g. "
+            "`realctl run --grid frozenlake --profile smoke`, then reload the page"
+        )
     return urls
 
 
@@ -126,12 +133,6 @@ def ui(
         raise fail(str(err)) from None
     for line in lines:
         typer.echo(line)
-    if len(lines) == 1:
-        which = f"grid {grid!r}" if grid else "grid"
-        typer.echo(
-            f"the store at {uri} has no {which} experiments yet; fill it with e.g. "
-            "`realctl run --grid frozenlake --profile smoke`, then reload the page"
-        )
     cmd = [
         sys.executable,
         "-m",

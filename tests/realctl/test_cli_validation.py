@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import socket
 import time
 
@@ -155,3 +156,18 @@ def test_version_and_help_texts():
     order = ["fig2", "fig3", "cosine", "fig4", "fig5", "summary", "claims", "all"]
     at = [res.output.index(f"│ {name} ") for name in order]
     assert at == sorted(at), res.output
+
+
+def test_a_new_store_prints_none_of_mlflows_info_lines(tmp_path):
+    # In a process: MLflow's logging handler writes to the process's real stderr. Every command
+    # that creates the embedded store (run, reproduce) does it through open_store.
+    import subprocess
+    import sys
+
+    code = f"from realctl import store; store.open_store({uri_for(tmp_path)!r})"
+    res = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=300, check=True
+    )
+    assert (tmp_path / "mlflow.db").exists()
+    out = res.stdout + res.stderr
+    assert "Creating initial MLflow database tables" not in out and " INFO " not in out, out
