@@ -226,3 +226,17 @@ def test_reproduce_rejects_an_unknown_grid(tmp_path):
     )
     assert res.exit_code == 2 and "frozenlake" in res.output
     assert not (tmp_path / "x.db").exists()
+
+
+def test_report_md_names_its_store_without_this_machines_paths(store, everything, tmp_path):
+    from realctl.report.markdown import shown_uri
+
+    out, _ = everything
+    text = (out / "REPORT.md").read_text()
+    assert str(store.root) not in text  # was `sqlite:////tmp/.../mlflow.db`
+    assert "from `sqlite:///…/mlflow.db`" in text
+    cwd, home = tmp_path / "work", tmp_path
+    assert shown_uri(f"sqlite:///{cwd}/figs/mlflow.db", cwd, home) == "sqlite:///figs/mlflow.db"
+    assert shown_uri(f"sqlite:///{home}/s/mlflow.db", cwd, home) == "sqlite:///~/s/mlflow.db"
+    assert shown_uri("http://me:secret@host:5000", cwd, home) == "http://host:5000"
+    assert shown_uri("sqlite:///mlflow.db", cwd, home) == "sqlite:///mlflow.db"
