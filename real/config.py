@@ -1,4 +1,4 @@
-"""Typed, frozen configs for one cell. The defaults are the thesis's settings (DESIGN.md s.2).
+"""Typed, frozen configs for one cell. The defaults are the thesis's settings (Tables 1-2).
 
 Each config validates itself on construction and raises `ConfigError` naming the field, so
 the tool can point at the key in experiments.toml that holds the bad value.

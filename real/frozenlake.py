@@ -1,6 +1,6 @@
 """One FrozenLake cell: REAL (eps-greedy ensemble adversary) or the ensemble-mean baseline.
 
-Per iteration (DESIGN.md s.2, thesis Table 1), with real env samples as the step unit:
+Per iteration (thesis Table 1; deviations in docs/REPRODUCTION.md), step unit = real env samples:
 
 1. Evaluate (before the iteration, at step = real samples so far: 0, 100, ..., total - 100).
 2. Collect `steps_per_iter` real steps, eps_pi-greedy on the main Q table, into a FIFO buffer.

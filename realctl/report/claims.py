@@ -1,4 +1,4 @@
-"""The thesis's claims as statistical tests on the stored runs (DESIGN.md s.2), never assumed.
+"""The thesis's claims as statistical tests on the stored runs, never assumed.
 
 Claims tested (`CLAIMS`):
 - ``frozenlake-eps{0,0.3,0.6}``: each REAL instance except eps=0.9 beats the model-based baseline
