@@ -68,7 +68,8 @@ def test_reports_and_export_write_files(smoke_store):
     try:
         for fig in ("fig2", "fig3", "cosine"):
             extra = ["--seed", "0", "--samples", "100"] if fig == "fig3" else []
-            res = cli.invoke(app, ["report", fig, "--out", "figs", *extra])
+            # --profile: an omitted one is paper, whatever the store holds.
+            res = cli.invoke(app, ["report", fig, "--profile", "smoke", "--out", "figs", *extra])
             assert res.exit_code == 0, res.output
             assert (smoke_store / "figs" / f"{fig}.png").stat().st_size > 1000
             assert (smoke_store / "figs" / f"{fig}.csv").stat().st_size > 0

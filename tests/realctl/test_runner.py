@@ -140,7 +140,8 @@ def test_sigkill_of_runner_is_repaired(tmp_path):
     res = invoke(
         tmp_path, "status", "--grid", "probe", "--config", str(tmp_path / "experiments.toml")
     )
-    assert res.exit_code == 0 and "repaired stale run" in res.output
+    # Exit 3: the grid is incomplete (the two repaired cells are FAILED now).
+    assert res.exit_code == 3 and "repaired stale run" in res.output
     assert not [r for r in runs(tmp_path) if r.info.status == "RUNNING"]
     assert len([r for r in runs(tmp_path) if r.info.status == "FAILED"]) == 2
 
