@@ -347,9 +347,25 @@ def fig3(
 # ------------------------------------------------------------------ claims, summary, all
 
 
-def _multi_grid_store(tracking_uri: str | None, profile: str | None) -> tuple[str, str]:
-    """Store and profile for the commands spanning grids: the same rule as one grid's."""
-    return resolve_store_and_profile(tracking_uri, None, profile)
+def _multi_grid_store(
+    tracking_uri: str | None, profile: str | None, *, require_runs: bool = False
+) -> tuple[str, str]:
+    """Store and profile for the commands spanning grids: the same rule as one grid's.
+
+    ``require_runs``: a profile with no experiment in the store is an error (with the profiles
+    it does have) rather than an empty report.
+    """
+    uri, profile = resolve_store_and_profile(tracking_uri, None, profile)
+    if require_runs and profile not in col.stored_profiles(uri):
+        raise col.NoRunsError(
+            error_line(
+                col.NoRunsError(f"no experiments of profile {profile!r} at {uri}"),
+                uri,
+                None,
+                profile,
+            )
+        )
+    return uri, profile
 
 
 ResamplesOpt = Annotated[
@@ -440,7 +456,7 @@ def claims(
     settings = _settings(resamples, rng_seed, early_fraction, margin, min_seeds)
     uri = None
     try:
-        uri, profile = _multi_grid_store(tracking_uri, profile)
+        uri, profile = _multi_grid_store(tracking_uri, profile, require_runs=True)
         data, missing = gather(uri, profile)
         results = claims_mod.evaluate(
             {g: d.frame for g, d in data.items()}, settings, missing=missing
@@ -515,7 +531,7 @@ def all_(
 
     uri = None
     try:
-        uri, profile = _multi_grid_store(tracking_uri, profile)
+        uri, profile = _multi_grid_store(tracking_uri, profile, require_runs=True)
         res = report_all(
             uri, profile, out or Path("figures") / profile, band=band.value, config=config
         )

@@ -6,7 +6,9 @@ backend state is touched; the CLI saves it. The returned ``data`` frame holds ex
 numbers drawn, so the CSV next to the image can be checked against the store.
 
 Curve CSV layout (fig2, cosine, fig4, fig5): ``panel, variant, eps, label, step, mean, lo, hi,
-n_seeds``; a curve drawn in both panels appears once per panel.
+n_seeds``; a curve drawn in both panels appears once per panel. ``lo``/``hi`` are the band
+clipped to the metric's possible range (`BOUNDS`), as drawn; each figure refuses runs of another
+env than its own (`FIGURE_ENV`, `WrongEnvError`).
 fig3 CSV layout: ``panel, label, member, s_next, value`` (panel "a": p(s'|s,a) per member and
 "true", member -1 for the true dynamics; panel "b": the adversary's Q per member, s_next -1).
 """

@@ -240,3 +240,15 @@ def test_report_md_names_its_store_without_this_machines_paths(store, everything
     assert shown_uri(f"sqlite:///{home}/s/mlflow.db", cwd, home) == "sqlite:///~/s/mlflow.db"
     assert shown_uri("http://me:secret@host:5000", cwd, home) == "http://host:5000"
     assert shown_uri("sqlite:///mlflow.db", cwd, home) == "sqlite:///mlflow.db"
+
+
+def test_report_all_and_claims_of_a_profile_without_runs_write_nothing(store, tmp_path):
+    for cmd in ("all", "claims"):
+        out = tmp_path / cmd
+        res = runner.invoke(
+            app, ["report", cmd, "--tracking-uri", store.uri, "-p", "smoke", "-o", str(out)]
+        )
+        assert res.exit_code == 2, res.output
+        assert "no experiments of profile 'smoke'" in res.output
+        assert "the store has profile(s) paper, quick: pass --profile" in res.output
+        assert not out.exists()
