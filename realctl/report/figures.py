@@ -91,6 +91,11 @@ def check_env(name: str, env: str, envs: Iterable[str], grid: str | None = None)
         )
 
 
+def _envs(df: pd.DataFrame) -> Sequence[str]:
+    # A hand-made frame without the env column (the library's own use) is not checked.
+    return df["env"].unique() if "env" in df.columns else ()
+
+
 def _band_note(band: str, bounds: Bounds | None) -> str:
     if bounds is None:
         return f"band: {band}"
@@ -154,7 +159,7 @@ def _two_panel(
     Refuses (`WrongEnvError`) runs of another env than ``env``; bands are clipped to
     ``BOUNDS[(env, metric)]``.
     """
-    check_env(name, env, df["env"].unique())
+    check_env(name, env, _envs(df))
     bounds = BOUNDS.get((env, metric))
     curves_a = _real(eps_values)
     curves_b = [("real", float(compare_eps)), BASELINE]
@@ -270,7 +275,7 @@ def cosine(
     One curve per REAL eps (default: every eps present in ``df``; ``eps_values`` forces a list,
     so an absent instance is reported missing) and the baseline.
     """
-    check_env("cosine", "frozenlake", df["env"].unique())
+    check_env("cosine", "frozenlake", _envs(df))
     bounds = BOUNDS[("frozenlake", COSINE)]
     sub = df[df["metric"] == COSINE]
     if eps_values is None:
