@@ -15,12 +15,15 @@ from enum import StrEnum
 from pathlib import Path
 from typing import Annotated
 
+import click
 import matplotlib
 import typer
 from mlflow.exceptions import MlflowException
+from typer.core import TyperGroup
 
 from realctl import schema
 from realctl.cli.common import (
+    DEFAULT_PROFILE,
     ConfigOpt,
     GridOpt,
     ProfileOpt,
@@ -35,12 +38,35 @@ from realctl.report import figures, provenance
 # so this only matters if something imports pyplot later.
 matplotlib.use("Agg")
 
-app = typer.Typer(
-    help="Reproduce the thesis's figures from the runs in MLflow (PNG/PDF/SVG plus CSV).",
-    no_args_is_help=True,
+# `realctl report --help` lists the commands in the thesis's figure order, then the tables.
+COMMAND_ORDER = (
+    "fig2",
+    "fig3",
+    "cosine",
+    "fig4",
+    "fig5",
+    "adversary",
+    "compare",
+    "summary",
+    "claims",
+    "all",
 )
 
-DEFAULT_PROFILE = "paper"
+
+class _InOrder(TyperGroup):
+    def list_commands(self, ctx: click.Context) -> list[str]:
+        names = super().list_commands(ctx)
+        rank = {n: i for i, n in enumerate(COMMAND_ORDER)}
+        return sorted(names, key=lambda n: (rank.get(n, len(rank)), n))
+
+
+app = typer.Typer(
+    help="Reproduce the thesis's figures from the runs in MLflow (PNG/PDF/SVG plus CSV). "
+    "An omitted --profile is `paper`.",
+    no_args_is_help=True,
+    cls=_InOrder,
+)
+
 SNAPSHOT_SAMPLES = 900
 
 
@@ -90,17 +116,32 @@ def expected_seeds(
 
 
 def resolve_store_and_profile(
-    tracking_uri: str | None, grid: str, profile: str | None
+    tracking_uri: str | None, grid: str | None, profile: str | None
 ) -> tuple[str, str]:
-    """Tracking URI and profile; an omitted profile is the grid's most recently run one."""
+    """Tracking URI (checked: a missing file or a down server fails in seconds, one line) and
+    profile; an omitted profile is `DEFAULT_PROFILE` (paper), as for every command."""
+    del grid  # the default no longer depends on the store's contents
     uri = resolve_tracking_uri(tracking_uri)
     col.check_store(uri)
     if profile is None:
-        found = col.latest_profile(uri, grid)
-        profile = found or DEFAULT_PROFILE
-        why = "the most recently started run" if found else "no runs found; the default"
-        typer.echo(f"profile: {profile} ({why}; pass --profile to choose)")
+        profile = DEFAULT_PROFILE
+        typer.echo(f"profile: {profile} (the default; pass --profile to choose)")
     return uri, profile
+
+
+def error_line(
+    exc: Exception, uri: str | None, grids: tuple[str, ...] | None, profile: str | None
+) -> str:
+    """The error's first line; for "no runs", plus the profiles the store does hold."""
+    line = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+    if isinstance(exc, col.NoRunsError) and uri is not None and profile is not None:
+        try:
+            others = col.stored_profiles(uri, grids) - {profile}
+        except Exception:  # only a hint: never hide the error behind another
+            others = set()
+        if others:
+            line += f" (the store has profile(s) {', '.join(sorted(others))}: pass --profile)"
+    return line
 
 
 def _report_version() -> str:
@@ -140,8 +181,14 @@ def _curve_command(
     tracking_uri: str | None,
     config: Path | None,
 ) -> None:
+    uri = None
     try:
         uri, profile = resolve_store_and_profile(tracking_uri, grid, profile)
+        records = col.run_records(uri, grid, profile)
+        if name in figures.FIGURE_ENV:  # the adversary figure draws any env
+            # Before the histories: a grid of another env is refused in seconds (fig4 of
+            # frozenlake).
+            figures.check_env(name, figures.FIGURE_ENV[name], records["env"].unique(), grid)
         metrics = (metric,) if isinstance(metric, str) else metric
         df = col.collect(uri, grid, profile, metrics=list(metrics))
         if df.empty:
@@ -149,7 +196,6 @@ def _curve_command(
                 f"no FINISHED runs with {' or '.join(map(repr, metrics))} in experiment "
                 f"{schema.experiment_name(grid, profile)!r} at {uri}"
             )
-        records = col.run_records(uri, grid, profile)
         seeds = expected_seeds(config, grid, profile, uri)
         result = build(df, band=band.value, expected_seeds=seeds)
         # Audit exactly the curves drawn: one config per curve, code versions noted.
@@ -165,7 +211,7 @@ def _curve_command(
             runs_by_curve=by_curve,
         )
     except (col.ReportError, MlflowException) as exc:
-        raise fail(str(exc).splitlines()[0] if str(exc) else type(exc).__name__) from None
+        raise fail(error_line(exc, uri, (grid,), profile)) from None
     _write(result, out or Path("figures") / profile, name, fmt, prov, (version_warning,))
 
 
@@ -315,46 +361,53 @@ def fig3(
 ) -> None:
     """FrozenLake snapshot: members' and true p(s'|s=7,Down), adversary Q at (7, Down).
 
-    --band is accepted for symmetry and unused (one run, no band).
+    The run's snapshot at --samples or, if it has none there, the nearest one it has (with a
+    warning), as `report all` does. --band is accepted for symmetry and unused (one run).
     """
+    from realctl.report.snapshot import build_fig3
+
     del band, config
+    uri = None
     try:
         uri, profile = resolve_store_and_profile(tracking_uri, grid, profile)
-        run_id = col.find_run(uri, grid, profile, variant="real", eps=eps, seed=seed)
-        snap = col.load_snapshot(uri, run_id, schema.FROZENLAKE_SNAPSHOT.format(samples=samples))
-        title = f"REAL ε={eps:g}, seed {seed}"
-        result = figures.fig3(snap, title=title)
         records = col.run_records(uri, grid, profile)
-        prov = provenance.build(
-            "fig3",
+        f3 = build_fig3(
+            uri,
+            records,
             grid=grid,
-            profile=profile,
-            band=None,
-            tracking_uri=uri,
-            report_version=_report_version(),
-            records=records,
-            runs_by_curve={("real", eps): [run_id]},
+            eps=eps,
+            seeds=[seed],
+            samples=samples,
+            prov_kw=dict(
+                profile=profile, band=None, tracking_uri=uri, report_version=_report_version()
+            ),
         )
-        prov.curves = {f"{title} at {samples} samples": [run_id]}
     except (col.ReportError, MlflowException) as exc:
-        raise fail(str(exc).splitlines()[0] if str(exc) else type(exc).__name__) from None
-    _write(result, out or Path("figures") / profile, "fig3", fmt, prov)
+        raise fail(error_line(exc, uri, (grid,), profile)) from None
+    _write(f3.result, out or Path("figures") / profile, "fig3", fmt, f3.prov, (f3.warning,))
 
 
 # ------------------------------------------------------------------ claims, summary, all
 
 
-def _multi_grid_store(tracking_uri: str | None, profile: str | None) -> tuple[str, str]:
-    """Store and profile for the commands spanning grids; default: the most recent profile."""
-    from realctl.reproduce import latest_profile
+def _multi_grid_store(
+    tracking_uri: str | None, profile: str | None, *, require_runs: bool = False
+) -> tuple[str, str]:
+    """Store and profile for the commands spanning grids: the same rule as one grid's.
 
-    uri = resolve_tracking_uri(tracking_uri)
-    col.check_store(uri)
-    if profile is None:
-        found = latest_profile(uri)
-        profile = found or DEFAULT_PROFILE
-        why = "the most recently started run" if found else "no runs found; the default"
-        typer.echo(f"profile: {profile} ({why}; pass --profile to choose)")
+    ``require_runs``: a profile with no experiment in the store is an error (with the profiles
+    it does have) rather than an empty report.
+    """
+    uri, profile = resolve_store_and_profile(tracking_uri, None, profile)
+    if require_runs and profile not in col.stored_profiles(uri):
+        raise col.NoRunsError(
+            error_line(
+                col.NoRunsError(f"no experiments of profile {profile!r} at {uri}"),
+                uri,
+                None,
+                profile,
+            )
+        )
     return uri, profile
 
 
@@ -444,14 +497,15 @@ def claims(
     from realctl.reproduce import gather
 
     settings = _settings(resamples, rng_seed, early_fraction, margin, min_seeds)
+    uri = None
     try:
-        uri, profile = _multi_grid_store(tracking_uri, profile)
+        uri, profile = _multi_grid_store(tracking_uri, profile, require_runs=True)
         data, missing = gather(uri, profile)
         results = claims_mod.evaluate(
             {g: d.frame for g, d in data.items()}, settings, missing=missing
         )
     except (col.ReportError, MlflowException) as exc:
-        raise fail(str(exc).splitlines()[0] if str(exc) else type(exc).__name__) from None
+        raise fail(error_line(exc, uri, None, profile)) from None
     typer.echo(claims_mod.format_text(results, settings))
     for d in data.values():
         if d.version_warning:
@@ -478,14 +532,24 @@ def summary(
     from realctl.report import summary as summary_mod
     from realctl.reproduce import gather
 
+    uri = None
     try:
         uri, profile = _multi_grid_store(tracking_uri, profile)
         data, missing = gather(uri, profile, metrics=(figures.RETURN,))
         table = summary_mod.summarize({g: d.frame for g, d in data.items()}, band.value)
     except (col.ReportError, MlflowException) as exc:
-        raise fail(str(exc).splitlines()[0] if str(exc) else type(exc).__name__) from None
+        raise fail(error_line(exc, uri, None, profile)) from None
     if table.empty:
-        raise fail(f"no FINISHED runs with eval/return for profile {profile!r} at {uri}")
+        raise fail(
+            error_line(
+                col.NoRunsError(
+                    f"no FINISHED runs with eval/return for profile {profile!r} at {uri}"
+                ),
+                uri,
+                None,
+                profile,
+            )
+        )
     typer.echo(summary_mod.markdown_table(table))
     for grid, why in missing.items():
         typer.echo(f"note: {grid}: {why}")
@@ -508,13 +572,14 @@ def all_(
     """Every figure (PNG + PDF + CSV) for the grids in the store, summary, claims, REPORT.md."""
     from realctl.reproduce import report_all
 
+    uri = None
     try:
-        uri, profile = _multi_grid_store(tracking_uri, profile)
+        uri, profile = _multi_grid_store(tracking_uri, profile, require_runs=True)
         res = report_all(
             uri, profile, out or Path("figures") / profile, band=band.value, config=config
         )
     except (col.ReportError, MlflowException) as exc:
-        raise fail(str(exc).splitlines()[0] if str(exc) else type(exc).__name__) from None
+        raise fail(error_line(exc, uri, None, profile)) from None
     echo_all(res)
 
 
@@ -529,13 +594,12 @@ def echo_all(res) -> None:
 
 @app.command("compare")
 def compare_cmd(
-    grid: GridOpt = "cartpole",
-    profile: Annotated[
-        str, typer.Option("--profile", "-p", help="Profile A (the one under test).")
-    ] = "precision_bf16",
     against: Annotated[
-        str, typer.Option("--against", help="Profile B (the reference).")
-    ] = "precision_fp32",
+        str,
+        typer.Option("--against", help="Profile B, the reference (e.g. precision_fp32)."),
+    ],
+    grid: GridOpt = "cartpole",
+    profile: ProfileOpt = None,
     metric: Annotated[str, typer.Option(help="Metric to compare.")] = "eval/return",
     margin: Annotated[
         float | None,
@@ -551,10 +615,12 @@ def compare_cmd(
 ) -> None:
     """Two profiles of one grid: overlaid curves and a paired equivalence test (TOST) per curve.
 
-    Default: the bf16 precision check against fp32 (docs/REPRODUCTION.md).
+    Profile A is --profile (default: paper); the bf16 precision check is
+    `--profile precision_bf16 --against precision_fp32` (docs/REPRODUCTION.md).
     """
     from realctl.report import compare as cmp
 
+    profile = profile or DEFAULT_PROFILE
     uri = resolve_tracking_uri(tracking_uri)
     try:
         col.check_store(uri)

@@ -244,3 +244,29 @@ def test_a_field_added_since_a_run_stands_for_its_neutral_value():
         {"run_id": ["a", "b"], "params": [cont, {**cont, "seed": "1", "model": "deterministic"}]}
     )
     provenance.check_one_config(records, {curve: ["a", "b"]})
+
+
+def test_report_md_names_its_store_without_this_machines_paths(store, everything, tmp_path):
+    from realctl.report.markdown import shown_uri
+
+    out, _ = everything
+    text = (out / "REPORT.md").read_text()
+    assert str(store.root) not in text  # was `sqlite:////tmp/.../mlflow.db`
+    assert "from `sqlite:///…/mlflow.db`" in text
+    cwd, home = tmp_path / "work", tmp_path
+    assert shown_uri(f"sqlite:///{cwd}/figs/mlflow.db", cwd, home) == "sqlite:///figs/mlflow.db"
+    assert shown_uri(f"sqlite:///{home}/s/mlflow.db", cwd, home) == "sqlite:///~/s/mlflow.db"
+    assert shown_uri("http://me:secret@host:5000", cwd, home) == "http://host:5000"
+    assert shown_uri("sqlite:///mlflow.db", cwd, home) == "sqlite:///mlflow.db"
+
+
+def test_report_all_and_claims_of_a_profile_without_runs_write_nothing(store, tmp_path):
+    for cmd in ("all", "claims"):
+        out = tmp_path / cmd
+        res = runner.invoke(
+            app, ["report", cmd, "--tracking-uri", store.uri, "-p", "smoke", "-o", str(out)]
+        )
+        assert res.exit_code == 2, res.output
+        assert "no experiments of profile 'smoke'" in res.output
+        assert "the store has profile(s) paper, quick: pass --profile" in res.output
+        assert not out.exists()
