@@ -7,6 +7,7 @@ the tool can point at the key in experiments.toml that holds the bad value.
 from __future__ import annotations
 
 import math
+import typing
 from dataclasses import dataclass, fields
 from typing import Literal
 
@@ -80,6 +81,25 @@ _POSITIVE = {
     "policy_var",
     "adversary_epochs",
 }
+_FROZENLAKE_CHOICES = (
+    "argmax_ties",
+    "action_input",
+    "real_reset",
+    "model_shuffle",
+    "adversary_bootstrap",
+    "learned_eval_start",
+)
+
+
+def _check_choice(cfg: object, name: str) -> None:
+    """A Literal-typed field must hold one of its options (the dataclass does not check)."""
+    hint = typing.get_type_hints(type(cfg))[name]
+    options = typing.get_args(hint)
+    value = getattr(cfg, name)
+    if value not in options:
+        raise ConfigError(name, f"must be one of {', '.join(map(repr, options))}, got {value!r}")
+
+
 # Fields that are probabilities.
 _UNIT_INTERVAL = ("eps", "delta", "explore_eps", "slip_success", "gamma", "gae_lambda")
 
@@ -108,11 +128,39 @@ class FrozenLakeConfig:
     slip_success: float = 0.6  # gymnasium FrozenLake-v1 success_rate
     map: tuple[str, ...] = THESIS_MAP
     snapshot_samples: tuple[int, ...] = (900,)  # extra Q/model snapshots (fig3)
+    # Switches restoring quirks of the authors' code (docs/REPRODUCTION.md); the defaults are
+    # realctl's (thesis) behaviour, the other value the authors' Gridworld_code.
+    # Greedy ties (both players, ε-greedy choices and evaluation): "random" or "lowest" index
+    # (np.argmax: an all-zero row picks Left / member 0).
+    argmax_ties: Literal["random", "lowest"] = "random"
+    # Model input for the action: "onehot" (S + A inputs, float32) or "scalar" (one-hot(s) and
+    # the raw index 0..A-1 as one input, S + 1 inputs, float64 weights and fit, as the authors).
+    action_input: Literal["onehot", "scalar"] = "onehot"
+    # The real episode: carried across iterations ("carry"), or the env reset at the start of
+    # every iteration's collection, dropping the unfinished episode ("iteration").
+    real_reset: Literal["carry", "iteration"] = "carry"
+    # Store steps_per_iter - 1 real transitions per iteration while the sample count (x-axis)
+    # still advances by steps_per_iter (the authors' counter starts each collection at 1).
+    collect_one_less: bool = False
+    # Model fit minibatch order: a fresh permutation per member every epoch ("epoch") or one per
+    # member per fit, reused by every epoch ("fit").
+    model_shuffle: Literal["epoch", "fit"] = "epoch"
+    # Adversary bootstrap action a' in s': the main player's next action ("next_action") or a
+    # separate ε-greedy draw made before the main table's update ("separate"; the action taken
+    # next is drawn again after it).
+    adversary_bootstrap: Literal["next_action", "separate"] = "next_action"
+    # Learned-env evaluation episodes start from S ("start") or, like imagination, from a buffer
+    # state with probability delta ("buffer", the authors' model-env reset).
+    learned_eval_start: Literal["start", "buffer"] = "start"
 
     def __post_init__(self) -> None:
         _check_common(self)
         if len({len(r) for r in self.map}) != 1 or not self.map:
             raise ConfigError("map", "rows must be non-empty and of equal length")
+        for name in _FROZENLAKE_CHOICES:
+            _check_choice(self, name)
+        if self.collect_one_less and self.steps_per_iter < 2:
+            raise ConfigError("collect_one_less", "needs steps_per_iter >= 2")
 
     @property
     def env(self) -> str:

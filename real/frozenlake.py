@@ -7,6 +7,11 @@ Per iteration (DESIGN.md s.2, thesis Table 1), with real env samples as the step
    The real episode carries on across iterations (the env is reset only when an episode ends),
    as one stream of interaction would.
 3. Refit the N categorical models on the whole buffer.
+
+The switches of `FrozenLakeConfig` that restore quirks of the authors' code (argmax_ties,
+action_input, real_reset, collect_one_less, model_shuffle, adversary_bootstrap,
+learned_eval_start; docs/REPRODUCTION.md) act where their comments in the loop say; at their
+defaults the loop draws exactly the random numbers it drew before they existed.
 4. Run `imagined_episodes` episodes of at most `max_episode_steps` in the learned model, each
    starting from a uniformly drawn buffer state with probability `delta`, else from S. Both
    players learn by Q-learning (`real.planners.q_learning`); the main player explores with the
@@ -34,6 +39,7 @@ from __future__ import annotations
 
 import io
 
+import gymnasium as gym
 import numpy as np
 
 from real.config import FrozenLakeConfig
@@ -59,6 +65,29 @@ def _npz(**arrays: object) -> bytes:
     return buf.getvalue()
 
 
+def collect_real(
+    env: gym.Env, obs: int, q_main: np.ndarray, cfg: FrozenLakeConfig, rng: np.random.Generator
+) -> tuple[np.ndarray, int]:
+    """One iteration's real steps from observation `obs`, eps_pi-greedy on q_main (S, A).
+
+    Returns (rows (n, 3) int64 of (s, a, s'), the observation to continue from). n is
+    `steps_per_iter`, or one less with `collect_one_less` (the authors' counter). The episode
+    carries on from `obs` (the env is reset only when it ends), or with
+    ``real_reset="iteration"`` the env is reset first, as the authors' `collect_samples` does.
+    """
+    lowest = cfg.argmax_ties == "lowest"
+    if cfg.real_reset == "iteration":
+        obs = env.reset()[0]
+    n_collect = cfg.steps_per_iter - (1 if cfg.collect_one_less else 0)
+    rows = np.empty((n_collect, 3), dtype=np.int64)
+    for t in range(n_collect):
+        a = choose_action(q_main, obs, cfg.explore_eps, rng.random(), lowest)
+        obs2, _r, terminated, truncated, _ = env.step(a)
+        rows[t] = (obs, a, obs2)
+        obs = env.reset()[0] if terminated or truncated else obs2
+    return rows, int(obs)
+
+
 def run_frozenlake(cfg: FrozenLakeConfig, sink: MetricsSink, rngs: Rngs) -> None:
     """Train one FrozenLake cell to `cfg.total_samples` real samples, logging to `sink`.
 
@@ -74,7 +103,17 @@ def run_frozenlake(cfg: FrozenLakeConfig, sink: MetricsSink, rngs: Rngs) -> None
 
     q_main = np.zeros((n_s, n_a))
     q_adv = np.zeros((n_s, n_a, n_m))
-    model = CategoricalEnsemble(n_s, n_a, n_m, cfg.hidden, rngs.torch, lr=cfg.model_lr)
+    lowest = cfg.argmax_ties == "lowest"
+    model = CategoricalEnsemble(
+        n_s,
+        n_a,
+        n_m,
+        cfg.hidden,
+        rngs.torch,
+        lr=cfg.model_lr,
+        action_input=cfg.action_input,
+        shuffle=cfg.model_shuffle,
+    )
     buf = np.zeros((0, 3), dtype=np.int64)  # FIFO rows (s, a, s'), oldest first
 
     env = make_frozenlake(cfg)
@@ -96,6 +135,12 @@ def run_frozenlake(cfg: FrozenLakeConfig, sink: MetricsSink, rngs: Rngs) -> None
     for i in range(n_iter):
         samples = i * cfg.steps_per_iter
         # -- 1. evaluate the current tables and models
+        eval_starts = None  # learned env: from S, or (authors) like imagination's starts
+        if cfg.learned_eval_start == "buffer" and len(buf):
+            n_ev = cfg.eval_episodes
+            from_buffer = rngs.np.random(n_ev) < cfg.delta
+            picks = buf[rngs.np.integers(0, len(buf), n_ev), 0]
+            eval_starts = np.where(from_buffer, picks, facts.start)
         learned = (
             greedy_return(
                 q_main,
@@ -107,6 +152,8 @@ def run_frozenlake(cfg: FrozenLakeConfig, sink: MetricsSink, rngs: Rngs) -> None
                 rngs.np,
                 n_episodes=cfg.eval_episodes,
                 max_steps=cfg.max_episode_steps,
+                lowest_ties=lowest,
+                starts=eval_starts,
             )
             if adversarial
             else greedy_return(
@@ -119,6 +166,8 @@ def run_frozenlake(cfg: FrozenLakeConfig, sink: MetricsSink, rngs: Rngs) -> None
                 rngs.np,
                 n_episodes=cfg.eval_episodes,
                 max_steps=cfg.max_episode_steps,
+                lowest_ties=lowest,
+                starts=eval_starts,
             )
         )
         metrics = {
@@ -132,6 +181,7 @@ def run_frozenlake(cfg: FrozenLakeConfig, sink: MetricsSink, rngs: Rngs) -> None
                 rngs.np,
                 n_episodes=cfg.eval_episodes,
                 max_steps=cfg.max_episode_steps,
+                lowest_ties=lowest,
             ),
             "eval/learned_return": learned,
             "model/cosine": mean_cosine(model_probs, true_probs, facts.terminal),
@@ -142,12 +192,7 @@ def run_frozenlake(cfg: FrozenLakeConfig, sink: MetricsSink, rngs: Rngs) -> None
             sink.log_artifact(f"frozenlake_{samples}.npz", artifact(samples))
 
         # -- 2. collect real steps, eps_pi-greedy on the main table
-        rows = np.empty((cfg.steps_per_iter, 3), dtype=np.int64)
-        for t in range(cfg.steps_per_iter):
-            a = choose_action(q_main, obs, cfg.explore_eps, rngs.np.random())
-            obs2, _r, terminated, truncated, _ = env.step(a)
-            rows[t] = (obs, a, obs2)
-            obs = env.reset()[0] if terminated or truncated else obs2
+        rows, obs = collect_real(env, obs, q_main, cfg, rngs.np)
         buf = np.concatenate([buf, rows])[-cfg.buffer_size :]
 
         # -- 3. refit the ensemble on the buffer
@@ -172,6 +217,8 @@ def run_frozenlake(cfg: FrozenLakeConfig, sink: MetricsSink, rngs: Rngs) -> None
             lr=cfg.q_lr,
             gamma=cfg.gamma,
             max_steps=cfg.max_episode_steps,
+            lowest_ties=lowest,
+            separate_bootstrap=cfg.adversary_bootstrap == "separate",
         )
         after_iter = {"model/loss": loss}
         if adversarial:

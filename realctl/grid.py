@@ -108,7 +108,19 @@ SCHEMA1_FIELDS: dict[str, frozenset[str]] = {
         ]
     ),
 }
-ADDED_FIELDS: dict[str, dict[str, Any]] = {"frozenlake": {}, "continuous": {}}
+ADDED_FIELDS: dict[str, dict[str, Any]] = {
+    # The switches restoring the authors' quirks (docs/REPRODUCTION.md), at realctl's behaviour.
+    "frozenlake": {
+        "argmax_ties": "random",
+        "action_input": "onehot",
+        "real_reset": "carry",
+        "collect_one_less": False,
+        "model_shuffle": "epoch",
+        "adversary_bootstrap": "next_action",
+        "learned_eval_start": "start",
+    },
+    "continuous": {},
+}
 DEVICES = ("cpu", "cuda", "auto")
 
 

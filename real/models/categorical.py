@@ -15,8 +15,12 @@ dozen microseconds:
   torch's single-tensor Adam formula, and a test checks it against autograd + `torch.optim.Adam`.
 
 The per-(epoch, member) shuffles and the batch counts are one compiled pass (numba) driven by
-uniforms from the passed torch generator. A fit at the paper's size (1000 samples, 100 epochs,
-4 minibatches) takes ~35 ms on one core; its buffers are reused across fits of one size.
+uniforms from the passed torch generator. Two switches restore the authors' model
+(`Gridworld_code/FakeLake.py`, `Dynamics_model.py`): ``action_input="scalar"`` feeds the action
+as its raw index (one input) with float64 weights and fit, and ``shuffle="fit"`` draws one
+permutation per member per fit and reuses it every epoch. A fit at the paper's size (1000
+samples, 100 epochs, 4 minibatches) takes ~35 ms on one core; its buffers are reused across fits
+of one size.
 """
 
 from __future__ import annotations
@@ -37,6 +41,7 @@ def _batch_counts(
     sa: np.ndarray,
     s_next: np.ndarray,
     batch_size: int,
+    inv_size: np.ndarray,
     counts: np.ndarray,
     n_sa: np.ndarray,
 ) -> None:
@@ -44,9 +49,10 @@ def _batch_counts(
 
     u (epochs, E, n) uniforms drive one Fisher-Yates shuffle per (epoch, member); minibatch b is
     positions [b * batch_size, (b + 1) * batch_size) of that order. sa (n,) = s * A + a and
-    s_next (n,) are the data. Fills counts (epochs, n_batches, E, S*A, S) float32 with each
-    batch's (s, a, s') counts divided by the batch size, and n_sa (..., S*A, 1) with their sums
-    over s'. Both are overwritten (the caller reuses them across fits: no page faults).
+    s_next (n,) are the data; inv_size (n_batches,) is 1 / batch b's size in counts' dtype.
+    Fills counts (epochs, n_batches, E, S*A, S) with each batch's (s, a, s') counts divided by
+    the batch size, and n_sa (..., S*A, 1) with their sums over s'. Both are overwritten (the
+    caller reuses them across fits: no page faults).
     """
     epochs, e, n = u.shape
     counts[:] = 0.0
@@ -63,9 +69,8 @@ def _batch_counts(
                 perm[i], perm[j] = perm[j], perm[i]
             for pos in range(n):
                 b = pos // batch_size
-                size = min(batch_size, n - b * batch_size)
                 k = perm[pos]
-                w = np.float32(1.0 / size)
+                w = inv_size[b]
                 counts[ep, b, m, sa[k], s_next[k]] += w
                 n_sa[ep, b, m, sa[k], 0] += w
 
@@ -74,9 +79,11 @@ class CategoricalEnsemble:
     """N categorical models p_i(s'|s,a) over S states and A actions.
 
     Input encoding: one-hot(s) (S) concatenated with one-hot(a) (A), so the input has S + A
-    features; hidden ReLU layers of widths `hidden` (the thesis: one of 16); S next-state logits.
+    features (``action_input="scalar"``: the index a itself, S + 1 features, float64 weights);
+    hidden ReLU layers of widths `hidden` (the thesis: one of 16); S next-state logits.
     Fitting uses Adam (torch's defaults betas=(0.9, 0.999), eps=1e-8) at `lr`; the Adam state
-    persists across `fit` calls, like one optimiser kept for the whole run.
+    persists across `fit` calls, like one optimiser kept for the whole run. ``shuffle``: "epoch"
+    (a fresh permutation per member every epoch) or "fit" (one per member per fit, reused).
     """
 
     def __init__(
@@ -89,11 +96,20 @@ class CategoricalEnsemble:
         lr: float = 0.01,
         betas: tuple[float, float] = (0.9, 0.999),
         adam_eps: float = 1e-8,
+        action_input: str = "onehot",
+        shuffle: str = "epoch",
     ) -> None:
+        if action_input not in ("onehot", "scalar"):
+            raise ValueError(f"action_input must be onehot or scalar, got {action_input!r}")
+        if shuffle not in ("epoch", "fit"):
+            raise ValueError(f"shuffle must be epoch or fit, got {shuffle!r}")
         self.n_states, self.n_actions, self.n_members = n_states, n_actions, n_members
         self.generator = generator
+        self.action_input, self.shuffle = action_input, shuffle
+        self.dtype = torch.float64 if action_input == "scalar" else torch.float32
         widths = (hidden,) if isinstance(hidden, int) else tuple(hidden)
-        self.net = EnsembleMLP(n_members, n_states + n_actions, widths, n_states, generator)
+        n_in = n_states + (1 if action_input == "scalar" else n_actions)
+        self.net = EnsembleMLP(n_members, n_in, widths, n_states, generator).to(self.dtype)
         self.net.requires_grad_(False)
         self._linears: list[EnsembleLinear] = [
             m for m in self.net.net if isinstance(m, EnsembleLinear)
@@ -117,8 +133,8 @@ class CategoricalEnsemble:
         # Every (s, a) input, row s * A + a.
         s_idx = torch.arange(n_states).repeat_interleave(n_actions)
         a_idx = torch.arange(n_actions).repeat(n_states)
-        x = self.encode(s_idx, a_idx)  # (S*A, S+A)
-        self._x = x.unsqueeze(0).expand(n_members, -1, -1).contiguous()  # (E, S*A, S+A)
+        x = self.encode(s_idx, a_idx)  # (S*A, in)
+        self._x = x.unsqueeze(0).expand(n_members, -1, -1).contiguous()  # (E, S*A, in)
         self._x_t = self._x.transpose(1, 2)
         # Transposed views of the weights: they follow the in-place updates of the flat buffer.
         self._w_t = [lin.weight.transpose(1, 2) for lin in self._linears]
@@ -131,9 +147,13 @@ class CategoricalEnsemble:
             return
         e, n_sa = self.n_members, self.n_states * self.n_actions
         n_batches = -(-n // batch_size)
-        self._u = torch.empty(epochs, e, n, dtype=torch.float64)
-        self._counts = torch.empty(epochs, n_batches, e, n_sa, self.n_states)
-        self._n_sa = torch.empty(epochs, n_batches, e, n_sa, 1)
+        drawn = 1 if self.shuffle == "fit" else epochs  # orders drawn per fit
+        sizes = np.minimum(batch_size, n - batch_size * np.arange(n_batches))
+        np_dtype = np.float64 if self.dtype == torch.float64 else np.float32
+        self._inv_size = (1.0 / sizes).astype(np_dtype)
+        self._u = torch.empty(drawn, e, n, dtype=torch.float64)
+        self._counts = torch.empty(drawn, n_batches, e, n_sa, self.n_states, dtype=self.dtype)
+        self._n_sa = torch.empty(drawn, n_batches, e, n_sa, 1, dtype=self.dtype)
         self._batches = list(
             zip(
                 self._counts.flatten(0, 1).unbind(0),
@@ -144,7 +164,10 @@ class CategoricalEnsemble:
         self._fit_key = (epochs, n, batch_size)
 
     def encode(self, s: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
-        """s (B,) long, a (B,) long -> (B, S + A) float32 one-hot(s) ++ one-hot(a)."""
+        """s (B,) long, a (B,) long -> (B, S + A) float32 one-hot(s) ++ one-hot(a), or with
+        ``action_input="scalar"`` (B, S + 1) float64 one-hot(s) ++ [a]."""
+        if self.action_input == "scalar":
+            return torch.cat([F.one_hot(s, self.n_states), a[:, None]], dim=-1).to(torch.float64)
         return torch.cat([F.one_hot(s, self.n_states), F.one_hot(a, self.n_actions)], dim=-1).to(
             torch.float32
         )
@@ -199,7 +222,8 @@ class CategoricalEnsemble:
         """Cross-entropy fit on transitions s, a, s_next (each (n,) int); returns the mean CE.
 
         Every member sees all n transitions each epoch, in its own shuffled order (a permutation
-        drawn from the generator, not a bootstrap), in minibatches of `batch_size` (the last one
+        drawn from the generator, not a bootstrap; with ``shuffle="fit"`` one order per member
+        for all epochs), in minibatches of `batch_size` (the last one
         smaller); one Adam step per minibatch on each member's mean CE. The returned value is the
         CE of the fitted models on the whole data, averaged over members.
         """
@@ -209,10 +233,17 @@ class CategoricalEnsemble:
         torch.rand(self._u.shape, dtype=torch.float64, generator=self.generator, out=self._u)
         s_next = np.asarray(s_next, dtype=np.int64)
         _batch_counts(
-            self._u.numpy(), sa, s_next, batch_size, self._counts.numpy(), self._n_sa.numpy()
+            self._u.numpy(),
+            sa,
+            s_next,
+            batch_size,
+            self._inv_size,
+            self._counts.numpy(),
+            self._n_sa.numpy(),
         )
-        for counts, n_sa in self._batches:  # epoch-major, as drawn
-            self._step(counts, n_sa)
+        for _ in range(epochs if self.shuffle == "fit" else 1):
+            for counts, n_sa in self._batches:  # epoch-major, as drawn
+                self._step(counts, n_sa)
         return self.loss(s, a, s_next)
 
     @torch.no_grad()

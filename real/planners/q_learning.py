@@ -22,6 +22,13 @@ bootstrapped (the limit is not a terminal state).
 Action choice. eps-greedy with one uniform u per decision: if u < eps a uniform choice (index
 ``floor(u / eps * K)``), else the greedy choice with ties broken uniformly at random by the rescaled
 ``(u - eps) / (1 - eps)``. Random tie-breaking matters at the start, when every value is 0.
+``lowest_ties=True`` breaks ties at the lowest index instead (numpy's argmax, as the authors'
+code: an all-zero row picks action 0 = Left, member 0).
+
+``separate_bootstrap=True`` is the authors' adversary target: a' for the adversary's bootstrap is
+its own eps-greedy draw in s' made *before* the main table's update, and the action actually taken
+in s' is drawn again after it (one more uniform per step). Both switches are plain scalar
+arguments of the compiled loops: one branch each, no recompilation.
 
 The model in imagination: ``cum_probs`` (M, S, A, S) holds cumulative next-state probabilities of
 M members. With an adversary, the member of each transition is its eps-greedy choice; without one
@@ -34,27 +41,32 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-UNIFORMS_PER_STEP = 3  # main's next action, adversary's member, next state
+UNIFORMS_PER_STEP = 3  # main's next action, adversary's member, next state (+1: separate a')
 _POOL = 1 << 16  # uniforms drawn at a time for imagination
 
 
 @njit(cache=True, inline="always")
-def _choose(values: np.ndarray, row: int, eps: float, u: float) -> int:
-    """eps-greedy (argmax) over values[row, :] of a 2-d table, ties broken at random; see the
-    module doc. Index-based rather than on a row view: views cost reference counting here."""
+def _choose(values: np.ndarray, row: int, eps: float, u: float, lowest: bool) -> int:
+    """eps-greedy (argmax) over values[row, :] of a 2-d table, ties broken at random (or at the
+    lowest index if `lowest`); see the module doc. Index-based rather than on a row view: views
+    cost reference counting here."""
     k = values.shape[1]
     if u < eps:
         i = int(u / eps * k)
         return i if i < k else k - 1
     best = values[row, 0]
     n_best = 1
+    arg = 0
     for i in range(1, k):
         x = values[row, i]
         if x > best:
             best = x
             n_best = 1
+            arg = i
         elif x == best:
             n_best += 1
+    if lowest:
+        return arg
     if n_best == 1:
         for i in range(k):
             if values[row, i] == best:
@@ -106,6 +118,8 @@ def _imagine(
     uniforms: np.ndarray,
     counts: np.ndarray,
     first_episode: int,
+    lowest_ties: bool,
+    separate_bootstrap: bool,
 ) -> int:
     """Run episodes first_episode, ... while `uniforms` surely suffices for a whole episode;
     return the index of the first episode not run.
@@ -114,19 +128,20 @@ def _imagine(
     """
     n_actions = q_main.shape[1]
     n_sa = q_main.shape[0] * n_actions
-    need = UNIFORMS_PER_STEP * max_steps + 1
+    per_step = UNIFORMS_PER_STEP + 1 if separate_bootstrap else UNIFORMS_PER_STEP
+    need = per_step * max_steps + 1
     j = 0
     ep = first_episode
     while ep < starts.shape[0] and uniforms.shape[0] - j >= need:
         s = starts[ep]
         ep += 1
-        a = _choose(q_main, s, eps_main, uniforms[j])
+        a = _choose(q_main, s, eps_main, uniforms[j], lowest_ties)
         j += 1
         for _t in range(max_steps):
             sa = s * n_actions + a
             m = 0
             if use_adversary:
-                m = _choose(q_adv, sa, eps_adv, uniforms[j])
+                m = _choose(q_adv, sa, eps_adv, uniforms[j], lowest_ties)
             j += 1
             counts[m] += 1
             s2 = _sample(cum_probs, m * n_sa + sa, uniforms[j])
@@ -136,13 +151,19 @@ def _imagine(
             target = r
             if not done:
                 target += gamma * _row_max(q_main, s2)
+            a_boot = 0
+            if separate_bootstrap:  # the authors' a', drawn before the main update
+                a_boot = _choose(q_main, s2, eps_main, uniforms[j], lowest_ties)
+                j += 1
             q_main[s, a] += lr * (target - q_main[s, a])
-            a2 = _choose(q_main, s2, eps_main, uniforms[j])  # unused when s2 is terminal
+            a2 = _choose(q_main, s2, eps_main, uniforms[j], lowest_ties)  # unused if terminal
             j += 1
+            if not separate_bootstrap:
+                a_boot = a2
             if use_adversary:
                 target_adv = -r
                 if not done:
-                    target_adv += gamma * _row_max(q_adv, s2 * n_actions + a2)
+                    target_adv += gamma * _row_max(q_adv, s2 * n_actions + a_boot)
                 q_adv[sa, m] += lr * (target_adv - q_adv[sa, m])
             if done:
                 break
@@ -172,6 +193,8 @@ def q_learning_episodes(
     lr: float = 0.1,
     gamma: float = 0.99,
     max_steps: int = 100,
+    lowest_ties: bool = False,
+    separate_bootstrap: bool = False,
 ) -> np.ndarray:
     """Run len(starts) imagined episodes, updating the tables in place after every transition.
 
@@ -179,7 +202,8 @@ def q_learning_episodes(
     probs (M, S, A, S) next-state probabilities of the M members (rows summing to 1); starts (E,)
     int start states; terminal (S,) bool and reward (S,) float: the known functions of s'.
     `eps_main` is the main player's exploration, `eps_adv` the adversary's random-member
-    probability. Returns (M,) int64: how many transitions each member carried out.
+    probability. `lowest_ties` and `separate_bootstrap`: the authors' quirks (module doc).
+    Returns (M,) int64: how many transitions each member carried out.
     """
     probs = np.asarray(probs)
     n_members = probs.shape[0]
@@ -200,7 +224,8 @@ def q_learning_episodes(
     # Uniforms come in pools; an episode starts only if the pool holds enough for its longest
     # possible length, and the unused rest of a pool is dropped. Deterministic given `rng`, and
     # it draws ~the uniforms actually used rather than the worst case for every episode.
-    pool = max(_POOL, UNIFORMS_PER_STEP * max_steps + 1)
+    per_step = UNIFORMS_PER_STEP + (1 if separate_bootstrap else 0)
+    pool = max(_POOL, per_step * max_steps + 1)
     ep = 0
     while ep < len(starts):
         ep = _imagine(
@@ -219,6 +244,8 @@ def q_learning_episodes(
             rng.random(pool),
             counts,
             ep,
+            bool(lowest_ties),
+            bool(separate_bootstrap),
         )
     return counts
 
@@ -228,14 +255,16 @@ def _evaluate(
     q_main: np.ndarray,
     q_adv: np.ndarray,
     cum_probs: np.ndarray,
-    start: int,
+    starts: np.ndarray,
     terminal: np.ndarray,
     reward: np.ndarray,
     use_adversary: bool,
     max_steps: int,
     uniforms: np.ndarray,
+    lowest_ties: bool,
 ) -> float:
-    """Mean return of greedy episodes, each using its own block of 3 * max_steps uniforms.
+    """Mean return of greedy episodes, each using its own block of 3 * max_steps uniforms;
+    episode i starts in starts[i].
 
     Shapes as in `_imagine`: q_main (S, A), q_adv (S*A, M), cum_probs (M*S*A, S)."""
     n_actions = q_main.shape[1]
@@ -244,13 +273,13 @@ def _evaluate(
     total = 0.0
     for _ep in range(n_episodes):
         j = _ep * 3 * max_steps
-        s = start
+        s = starts[_ep]
         for _t in range(max_steps):
-            a = _choose(q_main, s, 0.0, uniforms[j])
+            a = _choose(q_main, s, 0.0, uniforms[j], lowest_ties)
             sa = s * n_actions + a
             m = 0
             if use_adversary:
-                m = _choose(q_adv, sa, 0.0, uniforms[j + 1])
+                m = _choose(q_adv, sa, 0.0, uniforms[j + 1], lowest_ties)
             s2 = _sample(cum_probs, m * n_sa + sa, uniforms[j + 2])
             j += 3
             total += reward[s2]
@@ -271,12 +300,16 @@ def greedy_return(
     *,
     n_episodes: int,
     max_steps: int = 100,
+    lowest_ties: bool = False,
+    starts: np.ndarray | None = None,
 ) -> float:
     """Mean undiscounted return of the greedy main player over `n_episodes` simulated episodes.
 
     probs (M, S, A, S): with q_adv (S, A, M) the greedy adversary (argmax of q_adv, eps 0) picks the
     member of every transition; with q_adv None, M must be 1 (the true table or the ensemble
-    mean). Greedy ties are broken at random. On FrozenLake the return is the success rate.
+    mean). Greedy ties are broken at random (at the lowest index with `lowest_ties`). Every
+    episode starts in `start`, or episode i in starts[i] if `starts` (n_episodes,) is given.
+    On FrozenLake the return is the success rate.
     Simulating the true table is the same process as stepping gymnasium's env (a test checks it).
     """
     probs = np.asarray(probs)
@@ -286,23 +319,30 @@ def greedy_return(
             raise ValueError(f"without an adversary pass one table, got {probs.shape[0]}")
         q_adv = np.zeros((*q_main.shape, 1))  # unused placeholder
     uniforms = rng.random(n_episodes * 3 * max_steps)
+    if starts is None:
+        starts = np.full(n_episodes, int(start), dtype=np.int64)
+    elif len(starts) != n_episodes:
+        raise ValueError(f"starts has {len(starts)} entries for {n_episodes} episodes")
     n_s, n_a = q_main.shape
     return float(
         _evaluate(
             q_main,
             q_adv.reshape(n_s * n_a, -1),
             cumulative(probs).reshape(probs.shape[0] * n_s * n_a, -1),
-            int(start),
+            np.ascontiguousarray(starts, dtype=np.int64),
             np.ascontiguousarray(terminal, dtype=np.bool_),
             np.ascontiguousarray(reward, dtype=np.float64),
             use_adversary,
             int(max_steps),
             uniforms,
+            bool(lowest_ties),
         )
     )
 
 
-def choose_action(q_main: np.ndarray, s: int, eps: float, u: float) -> int:
+def choose_action(
+    q_main: np.ndarray, s: int, eps: float, u: float, lowest_ties: bool = False
+) -> int:
     """The main player's eps-greedy action in state s from q_main (S, A), given a uniform u in
     [0, 1): the same rule as in imagination."""
-    return int(_choose(q_main, int(s), float(eps), float(u)))
+    return int(_choose(q_main, int(s), float(eps), float(u), bool(lowest_ties)))

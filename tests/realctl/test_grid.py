@@ -223,7 +223,18 @@ def test_an_added_field_off_its_neutral_value_changes_the_hash(monkeypatch):
     cell = exps.cells("frozenlake", "paper")[0]
     # Pretend `delta` were an added field. Off its neutral value it is hashed (as it always was);
     # at its neutral value it drops out of the hash.
-    monkeypatch.setitem(grid_mod.ADDED_FIELDS, "frozenlake", {"delta": 1.0})
+    added = dict(grid_mod.ADDED_FIELDS["frozenlake"])
+    monkeypatch.setitem(grid_mod.ADDED_FIELDS, "frozenlake", {**added, "delta": 1.0})
     assert cell.key == PINNED_KEYS[("frozenlake", cell.name)]
-    monkeypatch.setitem(grid_mod.ADDED_FIELDS, "frozenlake", {"delta": 0.5})
+    monkeypatch.setitem(grid_mod.ADDED_FIELDS, "frozenlake", {**added, "delta": 0.5})
     assert cell.key != PINNED_KEYS[("frozenlake", cell.name)]
+
+
+def test_a_switch_to_the_authors_code_changes_the_hash():
+    import dataclasses
+
+    exps = load(ROOT / "experiments.toml")
+    cell = exps.cells("frozenlake", "paper")[0]
+    assert cell.key == PINNED_KEYS[("frozenlake", cell.name)]
+    lowest = dataclasses.replace(cell.config, argmax_ties="lowest")
+    assert dataclasses.replace(cell, config=lowest).key != cell.key
