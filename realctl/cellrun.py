@@ -35,7 +35,8 @@ WORKER_ENV = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "PYTHONUNBUFFERED"
 
 def cell_tags(cell, opts, attempt: int) -> dict[str, str]:
     """The tags of a cell's run (host and runner pid are the driver's)."""
-    return {
+    sweep = getattr(cell, "sweep", ())
+    return ({schema.TAG_SWEEP: schema.sweep_tag(sweep)} if sweep else {}) | {
         schema.TAG_GRID: cell.grid,
         schema.TAG_PROFILE: cell.profile,
         schema.TAG_ENV: cell.env,

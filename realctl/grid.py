@@ -9,6 +9,7 @@ from __future__ import annotations
 import dataclasses
 import difflib
 import hashlib
+import itertools
 import json
 import math
 import re
@@ -22,7 +23,7 @@ from typing import Any
 
 from real.config import ConfigError, ContinuousConfig, FrozenLakeConfig
 from realctl.probe import ProbeConfig
-from realctl.schema import run_name
+from realctl.schema import format_value, run_name, sweep_label
 
 CELL_SCHEMA = 1  # bump when a change makes old finished runs incomparable
 
@@ -32,9 +33,14 @@ CONFIG_CLASSES: dict[str, type] = {
     "pendulum": ContinuousConfig,
     "probe": ProbeConfig,
 }
-GRID_KEYS = ("env", "eps", "baselines", "seeds", "params", "description")
+GRID_KEYS = ("env", "eps", "baselines", "seeds", "params", "sweep", "sweep_mode", "description")
 PROFILE_KEYS = ("description",)
-PROFILE_GRID_KEYS = ("eps", "baselines", "seeds", "params")
+PROFILE_GRID_KEYS = ("eps", "baselines", "seeds", "params", "sweep", "sweep_mode")
+# How a grid's [sweep] lists become combinations (each one a set of cells, like an eps value):
+# "product": every combination; "ablation": the first values of every list (the reference),
+# the last values (the other end, e.g. the authors' code), and every field changed alone from
+# each of those two.
+SWEEP_MODES = ("product", "ablation")
 BASELINES = ("mean",)
 # Fields that the grid sets itself, per cell: never from [params].
 CELL_FIELDS = ("variant", "eps")
@@ -144,6 +150,10 @@ class Cell:
     eps: float | None
     seed: int
     config: Any  # FrozenLakeConfig | ContinuousConfig | ProbeConfig, frozen
+    # The swept fields' values of this cell, in the grid's [sweep] order (empty: no sweep), and
+    # those off their first listed value (what the run name shows).
+    sweep: tuple[tuple[str, Any], ...] = ()
+    sweep_changed: tuple[tuple[str, Any], ...] = ()
 
     @property
     def key(self) -> str:
@@ -159,7 +169,12 @@ class Cell:
 
     @property
     def name(self) -> str:
-        return run_name(self.grid, self.variant, self.eps, self.seed)
+        return run_name(self.grid, self.variant, self.eps, self.seed, self.sweep_changed)
+
+    @property
+    def sweep_label(self) -> str:
+        """``"delta=1, argmax_ties=lowest"``: every swept field (the realctl.sweep tag); ""."""
+        return sweep_label(self.sweep)
 
     def params(self) -> dict[str, str]:
         """Every hyperparameter as an MLflow param (strings)."""
@@ -193,6 +208,32 @@ class Grid:
     baselines: tuple[str, ...]
     seeds: tuple[int, ...]
     params: dict[str, Any]  # validated overrides of the config dataclass's defaults
+    sweep: tuple[tuple[str, tuple[Any, ...]], ...] = ()  # (field, values) in file order
+    sweep_mode: str = "product"
+
+    def combinations(self) -> list[tuple[tuple[str, Any], ...]]:
+        """The sweep's combinations, each ((field, value), ...) in the sweep's field order;
+        [()] without a sweep. See `SWEEP_MODES`."""
+        if not self.sweep:
+            return [()]
+        names = [k for k, _ in self.sweep]
+        if self.sweep_mode == "product":
+            return [
+                tuple(zip(names, vals, strict=True))
+                for vals in itertools.product(*(v for _, v in self.sweep))
+            ]
+        out: list[tuple[tuple[str, Any], ...]] = []
+        for anchor in ([v[0] for _, v in self.sweep], [v[-1] for _, v in self.sweep]):
+            combos = [list(anchor)]
+            for i, (_, values) in enumerate(self.sweep):
+                for v in values:
+                    if v != anchor[i]:
+                        combos.append([*anchor[:i], v, *anchor[i + 1 :]])
+            for c in combos:
+                combo = tuple(zip(names, c, strict=True))
+                if combo not in out:
+                    out.append(combo)
+        return out
 
 
 @dataclass(frozen=True)
@@ -212,14 +253,23 @@ class Experiments:
             raise GridError(self.source, "", _unknown("profile", profile, self.profiles))
         base = self.grids[name]
         over = self.profiles[profile].get(name, {})
-        return Grid(
+        g = Grid(
             name=name,
             env=base.env,
             eps=over.get("eps", base.eps),
             baselines=over.get("baselines", base.baselines),
             seeds=over.get("seeds", base.seeds),
             params={**base.params, **over.get("params", {})},
+            sweep=over.get("sweep", base.sweep),
+            sweep_mode=over.get("sweep_mode", base.sweep_mode),
         )
+        for key, _ in g.sweep:
+            if key in g.params:
+                where = f"profiles.{profile}.{name}" if "sweep" in over else f"grids.{name}"
+                raise GridError(
+                    self.source, f"{where}.sweep.{key}", "is also set in params; set it in one"
+                )
+        return g
 
     def cells(
         self,
@@ -249,18 +299,29 @@ class Experiments:
         where = (
             f"profiles.{profile}.{name}.params" if profile != "paper" else f"grids.{name}.params"
         )
-        for variant, e in specs:
-            for seed in seed_list:
-                fields = dict(g.params, variant=variant, eps=0.0 if e is None else e)
-                if g.env in ("cartpole", "pendulum"):
-                    fields["env"] = g.env
-                if device is not None and "device" in {f.name for f in dataclasses.fields(cls)}:
-                    fields["device"] = device
-                try:
-                    config = cls(**fields)
-                except ConfigError as err:
-                    raise GridError(self.source, f"{where}.{err.field}", err.problem) from None
-                cells.append(Cell(name, profile, g.env, variant, e, seed, config))
+        over = self.profiles[profile].get(name, {})
+        sweep_where = (
+            f"profiles.{profile}.{name}.sweep" if "sweep" in over else f"grids.{name}.sweep"
+        )
+        first = {k: v[0] for k, v in g.sweep}
+        for combo in g.combinations():
+            changed = tuple((k, v) for k, v in combo if v != first[k])
+            for variant, e in specs:
+                for seed in seed_list:
+                    fields = dict(g.params, variant=variant, eps=0.0 if e is None else e)
+                    fields.update(combo)
+                    if g.env in ("cartpole", "pendulum"):
+                        fields["env"] = g.env
+                    if device is not None and "device" in {f.name for f in dataclasses.fields(cls)}:
+                        fields["device"] = device
+                    try:
+                        config = cls(**fields)
+                    except ConfigError as err:
+                        at = sweep_where if err.field in dict(combo) else where
+                        raise GridError(self.source, f"{at}.{err.field}", err.problem) from None
+                    cells.append(
+                        Cell(name, profile, g.env, variant, e, seed, config, combo, changed)
+                    )
         seen: dict[str, Cell] = {}
         for c in cells:
             if c.key in seen:
@@ -351,6 +412,8 @@ def _parse_grid(name: str, raw: Any, source: str) -> Grid:
         baselines=lists.get("baselines", ()),
         seeds=lists["seeds"],
         params=lists.get("params", {}),
+        sweep=lists.get("sweep", ()),
+        sweep_mode=lists.get("sweep_mode", "product"),
     )
 
 
@@ -372,6 +435,15 @@ def _parse_lists(raw: dict[str, Any], where: str, source: str, env: str) -> dict
         out["seeds"] = parse_seeds(raw["seeds"], f"{where}.seeds", source)
     if "params" in raw:
         out["params"] = _parse_params(raw["params"], f"{where}.params", source, CONFIG_CLASSES[env])
+    if "sweep" in raw:
+        out["sweep"] = _parse_sweep(raw["sweep"], f"{where}.sweep", source, CONFIG_CLASSES[env])
+    if "sweep_mode" in raw:
+        mode = raw["sweep_mode"]
+        if mode not in SWEEP_MODES:
+            raise GridError(
+                source, f"{where}.sweep_mode", _unknown("sweep mode", str(mode), SWEEP_MODES)
+            )
+        out["sweep_mode"] = mode
     if not out.get("eps", (0,)) and not out.get("baselines", ("mean",)):
         raise GridError(source, f"{where}.eps", "must not be empty when there are no baselines")
     return out
@@ -458,6 +530,35 @@ def _parse_params(raw: Any, where: str, source: str, cls: type) -> dict[str, Any
             raise GridError(source, f"{where}.{key}", _unknown("key", key, allowed))
         out[key] = _coerce(value, hints[key], f"{where}.{key}", source)
     return out
+
+
+def _parse_sweep(
+    raw: Any, where: str, source: str, cls: type
+) -> tuple[tuple[str, tuple[Any, ...]], ...]:
+    """[sweep]: field = [value, ...] for any config field but the per-cell ones (and env)."""
+    raw = _table(raw, where, source)
+    if not raw:
+        raise GridError(source, where, "must list at least one field")
+    hints = typing.get_type_hints(cls)
+    allowed = [f.name for f in dataclasses.fields(cls) if f.name not in (*CELL_FIELDS, "env")]
+    out = []
+    for key, values in raw.items():
+        if key in (*CELL_FIELDS, "env"):
+            raise GridError(
+                source, f"{where}.{key}", "is set per cell by the grid (eps list, baselines, env)"
+            )
+        if key not in allowed:
+            raise GridError(source, f"{where}.{key}", _unknown("key", key, allowed))
+        if not isinstance(values, list) or not values:
+            raise GridError(source, f"{where}.{key}", "must be a non-empty list of values")
+        vals = tuple(
+            _coerce(v, hints[key], f"{where}.{key}[{i}]", source) for i, v in enumerate(values)
+        )
+        for i, v in enumerate(vals):
+            if v in vals[:i]:
+                raise GridError(source, f"{where}.{key}[{i}]", f"duplicate value {format_value(v)}")
+        out.append((key, vals))
+    return tuple(out)
 
 
 def _coerce(value: Any, hint: Any, where: str, source: str) -> Any:

@@ -30,6 +30,9 @@ TAG_HEARTBEAT = "realctl.heartbeat"  # unix time of the worker's last sign of li
 TAG_ITERATION = "realctl.iteration"  # "i/n"
 TAG_FAILURE = "realctl.failure"  # why a run ended FAILED or KILLED
 TAG_EXPECTED_POINTS = "realctl.expected_points"  # points of eval/return a finished run must hold
+# The swept fields of a cell of a grid with a [sweep] (absent otherwise): a JSON object
+# {field: value as in the params}, in the grid's sweep order.
+TAG_SWEEP = "realctl.sweep"
 
 EPS_NONE = "none"
 
@@ -66,7 +69,42 @@ def parse_eps(text: str) -> float | None:
     return None if text == EPS_NONE else float(text)
 
 
-def run_name(grid: str, variant: str, eps: float | None, seed: int) -> str:
-    if variant == "mean" or eps is None:
-        return f"{grid}-{variant}-s{seed}"
-    return f"{grid}-{variant}-eps{float(eps):g}-s{seed}"
+def format_value(value: object) -> str:
+    """A config value as run names and sweep labels show it: 1.0 -> "1", True -> "true"."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, float):
+        return f"{value:g}"
+    if isinstance(value, (list, tuple)):
+        return "[" + ",".join(format_value(v) for v in value) + "]"
+    return str(value)
+
+
+def sweep_label(sweep: object) -> str:
+    """``"delta=1, argmax_ties=lowest"`` from ((field, value), ...) or {field: value}; "" if
+    empty. The one label a combination of swept values has in frames, legends and tables."""
+    items = sweep.items() if isinstance(sweep, dict) else sweep
+    return ", ".join(f"{k}={format_value(v)}" for k, v in items)  # type: ignore[union-attr]
+
+
+def sweep_tag(sweep: tuple[tuple[str, object], ...]) -> str:
+    """The TAG_SWEEP value: JSON {field: formatted value} in sweep order."""
+    import json
+
+    return json.dumps({k: format_value(v) for k, v in sweep})
+
+
+def run_name(
+    grid: str,
+    variant: str,
+    eps: float | None,
+    seed: int,
+    sweep: tuple[tuple[str, object], ...] = (),
+) -> str:
+    """``<grid>-<variant>[-eps<eps>][-<field>=<value>...]-s<seed>``; `sweep` lists the swept
+    fields off their first listed value (a sweep's reference cell has the plain name)."""
+    parts = [grid, variant]
+    if variant != "mean" and eps is not None:
+        parts.append(f"eps{float(eps):g}")
+    parts += [f"{k}={format_value(v)}" for k, v in sweep]
+    return "-".join([*parts, f"s{seed}"])

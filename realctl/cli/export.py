@@ -26,12 +26,15 @@ def export(
     """Write the tidy CSV of a grid: one row per (run, metric, step), all run statuses.
 
     Columns: grid, profile, env, variant, eps, seed, metric, step, value, run_id, status
-    (eps empty for the mean baseline). Filter on status to keep finished runs only.
+    (eps empty for the mean baseline); a grid with a [sweep] adds ``sweep`` (the combination's
+    label) and one column per swept field. Filter on status to keep finished runs only.
     """
     del config  # accepted for symmetry with the other commands
     try:
         uri, profile = resolve_store_and_profile(tracking_uri, grid, profile)
         df = col.collect(uri, grid, profile, statuses=None)
+        if not df.empty:
+            df = col.export_frame(df, col.sweep_table(uri, grid, profile))
     except (col.ReportError, MlflowException) as exc:
         raise fail(str(exc).splitlines()[0] if str(exc) else type(exc).__name__) from None
     if df.empty:

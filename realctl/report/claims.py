@@ -394,7 +394,14 @@ def evaluate(
             out.append(res)
             continue
         test = check_beats if claim.kind == "beats" else check_same_pace
-        out.append(test(df, claim, settings))
+        # A grid with a [sweep]: the claim is tested within each combination on its own.
+        sweeps = sorted(set(df["sweep"].fillna(""))) if "sweep" in df.columns else [""]
+        for sweep in sweeps:
+            sub = df if sweeps == [""] else df[df["sweep"].fillna("") == sweep].assign(sweep="")
+            res = test(sub, claim, settings)
+            if sweep:
+                res.id, res.claim = f"{res.id}[{sweep}]", f"{res.claim} [{sweep}]"
+            out.append(res)
     return out
 
 

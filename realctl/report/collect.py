@@ -7,6 +7,7 @@ names: experiment ``"<grid>/<profile>"``, one run per cell, ``realctl.*`` tags.
 
 from __future__ import annotations
 
+import json
 import tempfile
 from collections.abc import Iterable, Sequence
 from concurrent.futures import ThreadPoolExecutor
@@ -32,7 +33,11 @@ COLUMNS = (
     "value",
     "run_id",
     "status",
+    "sweep",
 )
+# What `realctl export` writes for a grid without a sweep (a swept grid adds ``sweep`` and one
+# column per swept field, `export_frame`).
+EXPORT_COLUMNS = COLUMNS[:-1]
 # Columns of the per-run frame of `list_runs`.
 RUN_COLUMNS = (
     "run_id",
@@ -45,11 +50,14 @@ RUN_COLUMNS = (
     "status",
     "start_time",
     "cell",
+    "sweep",
 )
 ALL_STATUSES = ("FINISHED", "FAILED", "KILLED", "RUNNING", "SCHEDULED")
 
-# A curve is identified by (variant, eps); eps is None for the mean baseline.
-Curve = tuple[str, float | None]
+# A curve is identified by (variant, eps); eps is None for the mean baseline. In a grid with a
+# [sweep], a run of a combination other than none carries its label too: (variant, eps, sweep),
+# e.g. ("real", 0.3, "delta=1"), so each combination is its own curve.
+Curve = tuple[str, float | None] | tuple[str, float | None, str]
 
 
 class ReportError(Exception):
@@ -113,6 +121,18 @@ def _search_runs(
     ]
 
 
+def sweep_values(tags: dict) -> dict[str, str]:
+    """{field: value} of a run's TAG_SWEEP ({} without a sweep or with an unreadable tag)."""
+    text = tags.get(schema.TAG_SWEEP)
+    if not text:
+        return {}
+    try:
+        values = json.loads(text)
+    except ValueError:
+        return {}
+    return {str(k): str(v) for k, v in values.items()} if isinstance(values, dict) else {}
+
+
 def _run_fields(run: Run) -> dict:
     tags = run.data.tags
     eps = schema.parse_eps(tags.get(schema.TAG_EPS, schema.EPS_NONE))
@@ -127,6 +147,7 @@ def _run_fields(run: Run) -> dict:
         "status": run.info.status,
         "start_time": run.info.start_time,
         "cell": tags.get(schema.TAG_CELL),
+        "sweep": schema.sweep_label(sweep_values(tags)),
     }
 
 
@@ -157,7 +178,8 @@ def collect(
 
     Columns are exactly `COLUMNS`: ``grid, profile, env, variant, eps, seed, metric, step, value,
     run_id, status``; ``eps`` is float (NaN for the mean baseline), ``seed`` and ``step`` int64,
-    ``value`` float64. ``statuses=None`` keeps every status; ``metrics`` restricts which metric
+    ``value`` float64; then ``sweep``, the label of the run's combination of swept values
+    ("" without a sweep). ``statuses=None`` keeps every status; ``metrics`` restricts which metric
     keys are fetched (the figures need one or two of ~10, so this is the big saving). If a step
     was logged twice in one run (a retried batch), the later value is kept.
 
@@ -188,7 +210,17 @@ def collect(
         )
         part = part.sort_values(["step", "ts"], kind="stable").drop_duplicates("step", keep="last")
         fields = _run_fields(run)
-        for col in ("grid", "profile", "env", "variant", "eps", "seed", "run_id", "status"):
+        for col in (
+            "grid",
+            "profile",
+            "env",
+            "variant",
+            "eps",
+            "seed",
+            "run_id",
+            "status",
+            "sweep",
+        ):
             part[col] = fields[col]
         part["metric"] = key
         return part
@@ -204,6 +236,31 @@ def collect(
         ["variant", "eps", "seed", "run_id", "metric", "step"], na_position="last", kind="stable"
     )
     return frame.reset_index(drop=True)
+
+
+def sweep_table(
+    tracking_uri: str, grid: str, profile: str, *, statuses: Sequence[str] | None = None
+) -> pd.DataFrame:
+    """run_id plus one column per swept field (values as in the params); no rows without a
+    sweep. Columns in the order the fields first appear."""
+    client = MlflowClient(tracking_uri)
+    rows = [
+        {"run_id": r.info.run_id, **sweep_values(r.data.tags)}
+        for r in _search_runs(client, grid, profile, statuses)
+    ]
+    rows = [r for r in rows if len(r) > 1]
+    if not rows:
+        return pd.DataFrame({"run_id": pd.Series(dtype=object)})
+    return pd.DataFrame(rows)
+
+
+def export_frame(tidy: pd.DataFrame, sweeps: pd.DataFrame) -> pd.DataFrame:
+    """The tidy frame as `realctl export` writes it: `EXPORT_COLUMNS`, plus ``sweep`` and one
+    column per swept field (from `sweep_table`) when the grid has a sweep."""
+    if len(sweeps.columns) <= 1 or not (tidy["sweep"] != "").any():
+        return tidy[list(EXPORT_COLUMNS)]
+    fields = [c for c in sweeps.columns if c != "run_id" and c not in COLUMNS]
+    return tidy.merge(sweeps[["run_id", *fields]], on="run_id", how="left")[[*COLUMNS, *fields]]
 
 
 def _empty_tidy() -> pd.DataFrame:
@@ -257,16 +314,62 @@ def _eps_key(eps: float | None) -> float | None:
     return round(float(eps), 9)
 
 
+def _sweeps(frame: pd.DataFrame) -> list[str]:
+    if "sweep" not in frame.columns:
+        return [""] * len(frame)
+    return [s if isinstance(s, str) else "" for s in frame["sweep"]]
+
+
+def make_curve(variant: str, eps: float | None, sweep: str = "") -> Curve:
+    """(variant, eps), or (variant, eps, sweep) for a combination of a sweep."""
+    e = _eps_key(eps)
+    return (variant, e, sweep) if sweep else (variant, e)
+
+
+def curve_sweep(curve: Curve) -> str:
+    return curve[2] if len(curve) > 2 else ""  # type: ignore[misc]
+
+
+def _curve_order(c: Curve) -> tuple:
+    return (c[1] is None, c[0], -1.0 if c[1] is None else c[1], curve_sweep(c))
+
+
 def curves_in(frame: pd.DataFrame) -> list[Curve]:
-    """The (variant, eps) curves present in a tidy or per-run frame: REAL by eps, baseline last."""
-    keys = {(v, _eps_key(e)) for v, e in zip(frame["variant"], frame["eps"], strict=True)}
-    return sorted(keys, key=lambda c: (c[1] is None, c[0], -1.0 if c[1] is None else c[1]))
+    """The curves present in a tidy or per-run frame: REAL by eps, baseline last; within one
+    (variant, eps) the unswept curve first, then each sweep combination by label."""
+    keys = {
+        make_curve(v, e, s)
+        for v, e, s in zip(frame["variant"], frame["eps"], _sweeps(frame), strict=True)
+    }
+    return sorted(keys, key=_curve_order)
+
+
+def expand_curves(frame: pd.DataFrame, curves: Iterable[Curve]) -> list[Curve]:
+    """Each (variant, eps) of ``curves`` as the curves of ``frame`` with that variant and eps:
+    itself, or one per sweep combination. A curve absent from ``frame`` is kept as it is (so it
+    is reported missing); a 3-tuple curve is kept as it is."""
+    present = curves_in(frame)
+    out: list[Curve] = []
+    for c in curves:
+        if len(c) > 2:
+            out.append(c)
+            continue
+        key = (c[0], _eps_key(c[1]))
+        hits = [p for p in present if (p[0], p[1]) == key]
+        out += hits or [key]
+    return list(dict.fromkeys(out))
 
 
 def select_curve(frame: pd.DataFrame, curve: Curve) -> pd.Series:
-    """Boolean mask of the rows of ``frame`` that belong to ``curve`` = (variant, eps)."""
-    variant, eps = curve
+    """Boolean mask of the rows of ``frame`` that belong to ``curve``: (variant, eps) matches
+    the runs without a sweep combination, (variant, eps, sweep) those of that combination (a
+    frame without a ``sweep`` column has none)."""
+    variant, eps = curve[0], curve[1]
     mask = frame["variant"] == variant
+    if "sweep" in frame.columns:
+        mask = mask & (frame["sweep"].fillna("") == curve_sweep(curve))
+    elif curve_sweep(curve):
+        return mask & False
     if _eps_key(eps) is None:
         return mask & frame["eps"].isna()
     return mask & np.isclose(frame["eps"].to_numpy(dtype=float), float(eps), atol=1e-9)
@@ -286,7 +389,7 @@ def missing_seeds_in(
         have = set(frame.loc[select_curve(frame, curve), "seed"].astype(int))
         miss = [s for s in expected if s not in have]
         if miss:
-            out[(curve[0], _eps_key(curve[1]))] = miss
+            out[make_curve(curve[0], curve[1], curve_sweep(curve))] = miss
     return out
 
 

@@ -6,7 +6,9 @@ backend state is touched; the CLI saves it. The returned ``data`` frame holds ex
 numbers drawn, so the CSV next to the image can be checked against the store.
 
 Curve CSV layout (fig2, cosine, fig4, fig5): ``panel, variant, eps, label, step, mean, lo, hi,
-n_seeds``; a curve drawn in both panels appears once per panel.
+n_seeds, sweep``; a curve drawn in both panels appears once per panel. In a grid with a
+[sweep] each requested (variant, eps) is drawn once per combination (``sweep`` its label, ""
+without one).
 fig3 CSV layout: ``panel, label, member, s_next, value`` (panel "a": p(s'|s,a) per member and
 "true", member -1 for the true dynamics; panel "b": the adversary's Q per member, s_next -1).
 """
@@ -20,7 +22,14 @@ import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 
-from realctl.report.collect import Curve, NoRunsError, curves_in, missing_seeds_in, select_curve
+from realctl.report.collect import (
+    Curve,
+    NoRunsError,
+    curves_in,
+    expand_curves,
+    missing_seeds_in,
+    select_curve,
+)
 from realctl.report.plots import (
     aggregate,
     curve_label,
@@ -33,7 +42,18 @@ PAPER_EPS = (0.0, 0.3, 0.6, 0.9)
 BASELINE: Curve = ("mean", None)
 RETURN = "eval/return"
 COSINE = "model/cosine"
-CURVE_COLUMNS = ("panel", "variant", "eps", "label", "step", "mean", "lo", "hi", "n_seeds")
+CURVE_COLUMNS = (
+    "panel",
+    "variant",
+    "eps",
+    "label",
+    "step",
+    "mean",
+    "lo",
+    "hi",
+    "n_seeds",
+    "sweep",
+)
 FIG3_COLUMNS = ("panel", "label", "member", "s_next", "value")
 FROZENLAKE_DOWN = 1  # gymnasium FrozenLake actions: 0 Left, 1 Down, 2 Right, 3 Up
 
@@ -62,7 +82,7 @@ def seed_warning(
     missing = missing_seeds_in(sub, expected, curves)
     if not missing:
         return None
-    parts = [f"{curve_label(v, e)}: {', '.join(map(str, s))}" for (v, e), s in missing.items()]
+    parts = [f"{curve_label(*c)}: {', '.join(map(str, s))}" for c, s in missing.items()]
     return "missing seeds: " + "; ".join(parts)
 
 
@@ -85,8 +105,8 @@ def _two_panel(
     suptitle: str,
 ) -> FigureResult:
     """(a) REAL at every eps; (b) REAL at ``compare_eps`` vs the mean baseline."""
-    curves_a = _real(eps_values)
-    curves_b = [("real", float(compare_eps)), BASELINE]
+    curves_a = expand_curves(df, _real(eps_values))
+    curves_b = expand_curves(df, [("real", float(compare_eps)), BASELINE])
     _require(df, metric, curves_a + curves_b)
     agg_a = aggregate(df, metric, band, curves=curves_a)
     agg_b = aggregate(df, metric, band, curves=curves_b)
@@ -188,9 +208,10 @@ def cosine(
     """
     sub = df[df["metric"] == COSINE]
     if eps_values is None:
-        curves = [c for c in curves_in(sub) if c != BASELINE] + [BASELINE]
+        curves = [c for c in curves_in(sub) if c[0] != BASELINE[0]]
     else:
-        curves = _real(eps_values) + [BASELINE]
+        curves = expand_curves(sub, _real(eps_values))
+    curves += expand_curves(sub, [BASELINE])
     _require(df, COSINE, curves)
     agg = aggregate(df, COSINE, band, curves=curves)
     fig = Figure(figsize=(6, 4), layout="constrained")

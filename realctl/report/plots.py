@@ -13,10 +13,10 @@ import numpy as np
 import pandas as pd
 from matplotlib.axes import Axes
 
-from realctl.report.collect import Curve, curves_in, select_curve
+from realctl.report.collect import Curve, curve_sweep, curves_in, select_curve
 
 BANDS = ("std", "sem", "ci95")
-AGG_COLUMNS = ("variant", "eps", "label", "step", "mean", "lo", "hi", "n_seeds")
+AGG_COLUMNS = ("variant", "eps", "label", "step", "mean", "lo", "hi", "n_seeds", "sweep")
 BASELINE_LABEL = "Model-based baseline"
 
 # Fixed colours per eps so a given instance looks the same in every panel and figure.
@@ -24,16 +24,24 @@ _EPS_COLORS = {0.0: "#1f77b4", 0.3: "#ff7f0e", 0.6: "#2ca02c", 0.9: "#d62728", 1
 _EXTRA_COLORS = ("#8c564b", "#e377c2", "#bcbd22", "#17becf", "#7f7f7f")
 _BASELINE_COLOR = "#222222"
 _MEMBER_COLORS = ("#4c72b0", "#dd8452", "#55a868", "#c44e52", "#8172b3", "#937860")
+# Curves of sweep combinations: one colour per drawn curve, in order (matplotlib's tab20).
+_SWEEP_COLORS = (
+    "#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#7f7f7f",
+    "#bcbd22", "#17becf", "#aec7e8", "#ffbb78", "#98df8a", "#ff9896", "#c5b0d5", "#c49c94",
+    "#f7b6d2", "#c7c7c7", "#dbdb8d", "#9edae5",
+)  # fmt: skip
 
 
-def curve_label(variant: str, eps: float | None) -> str:
-    """``"REAL ε=0.3"`` for a REAL instance, ``"Model-based baseline"`` for the mean baseline."""
+def curve_label(variant: str, eps: float | None, sweep: str = "") -> str:
+    """``"REAL ε=0.3"`` for a REAL instance, ``"Model-based baseline"`` for the mean baseline;
+    a sweep combination's label follows in brackets (``"REAL ε=0.3 [delta=1]"``)."""
+    suffix = f" [{sweep}]" if sweep else ""
     if variant == "mean":
-        return BASELINE_LABEL
+        return BASELINE_LABEL + suffix
     if eps is None or (isinstance(eps, float) and math.isnan(eps)):
-        return variant
+        return variant + suffix
     name = "REAL" if variant == "real" else variant
-    return f"{name} ε={float(eps):g}"
+    return f"{name} ε={float(eps):g}{suffix}"
 
 
 def curve_color(variant: str, eps: float | None) -> str:
@@ -71,7 +79,7 @@ def aggregate(
 
     ``df``: the tidy frame of `realctl.report.collect.collect` (at least ``variant, eps, seed,
     metric, step, value``). Returns columns `AGG_COLUMNS` = ``variant, eps, label, step, mean,
-    lo, hi, n_seeds``, one row per (curve, step), curves in the order of ``curves`` (default:
+    lo, hi, n_seeds, sweep``, one row per (curve, step), curves in the order of ``curves`` (default:
     REAL by eps, then the baseline), steps ascending.
 
     Bands, over the n seeds that have a point at that step (sample statistics, ddof=1):
@@ -96,17 +104,18 @@ def aggregate(
             half = stats["sd"] / np.sqrt(stats["n_seeds"])
             if band == "ci95":
                 half = half * stats["n_seeds"].map(_t_quantile)
-        variant, eps = curve
+        variant, eps, sweep = curve[0], curve[1], curve_sweep(curve)
         part = pd.DataFrame(
             {
                 "variant": variant,
                 "eps": np.nan if eps is None else float(eps),
-                "label": curve_label(variant, eps),
+                "label": curve_label(variant, eps, sweep),
                 "step": stats.index.to_numpy(dtype=np.int64),
                 "mean": stats["mean"].to_numpy(),
                 "lo": (stats["mean"] - half).to_numpy(),
                 "hi": (stats["mean"] + half).to_numpy(),
                 "n_seeds": stats["n_seeds"].to_numpy(dtype=np.int64),
+                "sweep": sweep,
             }
         )
         parts.append(part)
@@ -136,12 +145,16 @@ def plot_curves(
 ) -> Axes:
     """Draw each curve of ``agg`` (from `aggregate`) as a mean line with a shaded lo..hi band.
 
-    Curves are drawn in the frame's order, coloured per eps (`curve_color`).
+    Curves are drawn in the frame's order, coloured per eps (`curve_color`); when any curve
+    is a sweep combination, one colour per curve instead (same-eps curves must differ).
     """
-    for label, rows in agg.groupby("label", sort=False):
+    swept = "sweep" in agg.columns and bool((agg["sweep"].fillna("") != "").any())
+    for i, (label, rows) in enumerate(agg.groupby("label", sort=False)):
         first = rows.iloc[0]
         eps = None if pd.isna(first["eps"]) else float(first["eps"])
-        color = curve_color(first["variant"], eps)
+        color = (
+            _SWEEP_COLORS[i % len(_SWEEP_COLORS)] if swept else curve_color(first["variant"], eps)
+        )
         x = rows["step"].to_numpy()
         ax.plot(x, rows["mean"].to_numpy(dtype=float), color=color, label=label, linewidth=1.6)
         lo, hi = rows["lo"].to_numpy(dtype=float), rows["hi"].to_numpy(dtype=float)

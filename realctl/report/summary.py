@@ -16,7 +16,7 @@ from collections.abc import Mapping
 import numpy as np
 import pandas as pd
 
-from realctl.report.collect import curves_in, select_curve
+from realctl.report.collect import curve_sweep, curves_in, select_curve
 from realctl.report.plots import BANDS, _t_quantile, curve_label
 
 RETURN = "eval/return"
@@ -34,6 +34,7 @@ COLUMNS = (
     "auc_half",
     "band",
     "final_fraction",
+    "sweep",
 )
 
 
@@ -77,13 +78,13 @@ def summarize(
             stats = per_seed_stats(sub[select_curve(sub, curve)], final_fraction)
             if stats.empty:
                 continue
-            variant, eps = curve
+            variant, eps = curve[0], curve[1]
             rows.append(
                 {
                     "grid": grid,
                     "variant": variant,
                     "eps": np.nan if eps is None else eps,
-                    "label": curve_label(variant, eps),
+                    "label": curve_label(*curve),
                     "n_seeds": len(stats),
                     "n_points": int(stats["n_points"].max()),
                     "final_mean": stats["final"].mean(),
@@ -92,6 +93,7 @@ def summarize(
                     "auc_half": half_width(stats["auc"].to_numpy(), band),
                     "band": band,
                     "final_fraction": final_fraction,
+                    "sweep": curve_sweep(curve),
                 }
             )
     return pd.DataFrame(rows, columns=list(COLUMNS))
