@@ -39,7 +39,7 @@ PROFILE_GRID_KEYS = ("eps", "baselines", "seeds", "params", "sweep", "sweep_mode
 # How a grid's [sweep] lists become combinations (each one a set of cells, like an eps value):
 # "product": every combination; "ablation": the first values of every list (the reference),
 # the last values (the other end, e.g. the authors' code), and every field changed alone from
-# each of those two.
+# each of those two (in that order: both ends, then field by field).
 SWEEP_MODES = ("product", "ablation")
 BASELINES = ("mean",)
 # Fields that the grid sets itself, per cell: never from [params].
@@ -222,17 +222,18 @@ class Grid:
                 tuple(zip(names, vals, strict=True))
                 for vals in itertools.product(*(v for _, v in self.sweep))
             ]
+        # Both anchors first, then field by field its arms from either end, so a grid cut
+        # short still holds whole comparisons for its first fields.
+        ref, alt = [v[0] for _, v in self.sweep], [v[-1] for _, v in self.sweep]
+        combos = [ref, alt]
+        for i, (_, values) in enumerate(self.sweep):
+            for anchor in (ref, alt):
+                combos += [[*anchor[:i], v, *anchor[i + 1 :]] for v in values if v != anchor[i]]
         out: list[tuple[tuple[str, Any], ...]] = []
-        for anchor in ([v[0] for _, v in self.sweep], [v[-1] for _, v in self.sweep]):
-            combos = [list(anchor)]
-            for i, (_, values) in enumerate(self.sweep):
-                for v in values:
-                    if v != anchor[i]:
-                        combos.append([*anchor[:i], v, *anchor[i + 1 :]])
-            for c in combos:
-                combo = tuple(zip(names, c, strict=True))
-                if combo not in out:
-                    out.append(combo)
+        for c in combos:
+            combo = tuple(zip(names, c, strict=True))
+            if combo not in out:
+                out.append(combo)
         return out
 
 

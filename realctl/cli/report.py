@@ -311,6 +311,76 @@ def fig3(
     _write(result, out or Path("figures") / profile, "fig3", fmt, prov)
 
 
+@app.command("ablation")
+def ablation(
+    grid: GridOpt = "frozenlake_ablation",
+    profile: ProfileOpt = None,
+    out: OutOpt = None,
+    fmt: FormatOpt = Format.png,
+    resamples: Annotated[
+        int | None, typer.Option("--resamples", help="Bootstrap resamples (default 10000).")
+    ] = None,
+    rng_seed: Annotated[
+        int | None, typer.Option("--rng-seed", help="Seed of the bootstrap RNG (default 0).")
+    ] = None,
+    early_fraction: Annotated[
+        float | None,
+        typer.Option("--early-fraction", help="'Early' = this leading fraction of points (0.25)."),
+    ] = None,
+    min_seeds: Annotated[
+        int | None,
+        typer.Option("--min-seeds", help="Fewest seeds per curve for a verdict (default 5)."),
+    ] = None,
+    tracking_uri: TrackingOpt = None,
+    config: ConfigOpt = None,
+) -> None:
+    """Forest plot of a swept grid: per switch (turned alone from the first values, and back
+    alone from the last), its effect on the claim (early AUC, REAL - baseline) and on each side.
+
+    Writes <out>/ablation_<grid>.{png,csv,provenance.json} (default figures/<profile>) and prints
+    the table.
+    """
+    from realctl.grid import GridError, load
+    from realctl.report import ablation as ablation_mod
+
+    settings = _settings(resamples, rng_seed, early_fraction, None, min_seeds)
+    try:
+        g = load(config).grid(grid, profile or DEFAULT_PROFILE)
+        if not g.sweep:
+            raise GridError("", f"grids.{grid}", "has no [sweep]: nothing to ablate")
+        uri, profile = resolve_store_and_profile(tracking_uri, grid, profile)
+        g = load(config).grid(grid, profile)
+        df = col.collect(uri, grid, profile, metrics=[figures.RETURN])
+        if df.empty:
+            raise col.NoRunsError(
+                f"no FINISHED runs with {figures.RETURN!r} in experiment "
+                f"{schema.experiment_name(grid, profile)!r} at {uri}"
+            )
+        records = col.run_records(uri, grid, profile)
+        result = ablation_mod.ablation_figure(
+            df, g.sweep, g.eps, settings, title=f"{grid}/{profile}"
+        )
+        by_curve, version_warning = provenance.audit(df, records)
+        prov = provenance.build(
+            f"ablation_{grid}",
+            grid=grid,
+            profile=profile,
+            band=None,
+            tracking_uri=uri,
+            report_version=_report_version(),
+            records=records,
+            runs_by_curve=by_curve,
+        )
+    except GridError as exc:
+        raise fail(str(exc)) from None
+    except (col.ReportError, MlflowException) as exc:
+        raise fail(str(exc).splitlines()[0] if str(exc) else type(exc).__name__) from None
+    typer.echo(ablation_mod.markdown_table(result.data))
+    _write(
+        result, out or Path("figures") / profile, f"ablation_{grid}", fmt, prov, (version_warning,)
+    )
+
+
 # ------------------------------------------------------------------ claims, summary, all
 
 

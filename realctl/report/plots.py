@@ -226,3 +226,42 @@ def plot_adversary_q(
     if title:
         ax.set_title(title)
     return style_ax(ax)
+
+
+# Marker per ablation row group (realctl.report.ablation directions).
+_FOREST_STYLE = {
+    "ref": ("#222222", "D"),
+    "on": ("#1f77b4", "o"),
+    "alt": ("#d62728", "D"),
+    "off": ("#ff7f0e", "o"),
+    "all": ("#9467bd", "s"),
+}
+
+
+def plot_forest(
+    ax: Axes,
+    effect: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    labels: Sequence[str],
+    *,
+    groups: Sequence[str] | None = None,
+    title: str | None = None,
+) -> Axes:
+    """A forest plot: row i (top to bottom) a point at effect[i] with a line from lo[i] to hi[i],
+    labelled labels[i]; a vertical line at 0. ``groups`` (one per row) picks colour and marker
+    (`_FOREST_STYLE` keys; others grey). NaN rows are left empty (their label stays)."""
+    n = len(labels)
+    y = np.arange(n)[::-1]
+    for i in range(n):
+        color, marker = _FOREST_STYLE.get(groups[i] if groups else "", ("#7f7f7f", "o"))
+        if np.isnan(effect[i]):
+            continue
+        ax.plot([lo[i], hi[i]], [y[i], y[i]], color=color, linewidth=1.4)
+        ax.plot([effect[i]], [y[i]], marker=marker, color=color, markersize=5)
+    ax.axvline(0.0, color="0.4", linewidth=0.8, linestyle="--")
+    ax.set_yticks(y, labels)
+    ax.set_ylim(-0.7, n - 0.3)
+    if title:
+        ax.set_title(title, fontsize="medium")
+    return style_ax(ax)
