@@ -369,6 +369,8 @@ def report_all(
     if fig3_entry is not None:
         entries.insert(1, fig3_entry)  # thesis order: fig2, fig3, cosine, fig4, fig5
 
+    entries += _ablations(tracking_uri, profile, out, config, settings, prov_kw, res)
+
     frames = {g: d.frame for g, d in data.items()}
     res.summary = summary_mod.summarize(frames, band)
     res.claims = claims_mod.evaluate(frames, settings, missing=missing)
@@ -422,6 +424,57 @@ def report_all(
     report.write_text(text)
     res.written.append(report)
     return res
+
+
+ABLATION_CAPTION = (
+    "Ablation of the swept switches ({grid}): per switch turned alone from the first values "
+    "(on) and back alone from the last (off), (a) the claim's effect inside that combination "
+    "(early AUC, REAL − baseline), (b) the change of the baseline's and (c) of REAL's own early "
+    "AUC against the anchor; bootstrap intervals."
+)
+
+
+def _ablations(
+    tracking_uri: str,
+    profile: str,
+    out: Path,
+    config: Path | None,
+    settings: claims_mod.Settings,
+    prov_kw: dict,
+    res: AllOutcome,
+) -> list[markdown.FigureEntry]:
+    """`ablation_<grid>` for every grid of experiments.toml with a [sweep] and runs here."""
+    from realctl.grid import load
+    from realctl.report import ablation
+
+    try:
+        exps = load(config)
+    except GridError:
+        return []
+    entries = []
+    for name in exps.grids:
+        g = exps.grid(name, profile) if profile in exps.profiles else exps.grids[name]
+        if not g.sweep:
+            continue
+        records = col.run_records(tracking_uri, name, profile)
+        if records.empty:
+            continue
+        df = col.collect(tracking_uri, name, profile, metrics=[figures.RETURN])
+        try:
+            fig = ablation.ablation_figure(df, g.sweep, g.eps, settings, title=f"{name}/{profile}")
+        except col.ReportError as exc:
+            res.notes.append(f"ablation_{name}: skipped ({exc})")
+            continue
+        by_curve, version_warning = provenance.audit(df, records)
+        fname = f"ablation_{name}"
+        prov = provenance.build(
+            fname, grid=name, records=records, runs_by_curve=by_curve, **prov_kw
+        )
+        res.written += save_figure(fig, out, fname, prov)
+        warns = [w for w in (fig.warning, version_warning) if w]
+        res.warnings += [f"{fname}: {w}" for w in warns]
+        entries.append(markdown.FigureEntry(fname, ABLATION_CAPTION.format(grid=name), prov, warns))
+    return entries
 
 
 def _records(data: dict[str, GridData]) -> pd.DataFrame:

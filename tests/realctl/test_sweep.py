@@ -145,7 +145,7 @@ def test_sweep_grid_runs_resumes_and_reports(tmp_path, monkeypatch):
 
     res = cli.invoke(app, ["export", "--grid", "sw", "--tracking-uri", uri, "--out", "runs.csv"])
     assert res.exit_code == 0, res.output
-    df = pd.read_csv(tmp_path / "runs.csv", keep_default_na=False)
+    df = pd.read_csv(tmp_path / "runs.csv", keep_default_na=False, dtype={"delta": str})
     assert list(df.columns)[-3:] == ["sweep", "delta", "argmax_ties"]
     assert set(df["delta"]) == {"0.5", "1"} and set(df["argmax_ties"]) == {"random", "lowest"}
     assert df.groupby("run_id")["sweep"].nunique().max() == 1
@@ -160,6 +160,26 @@ def test_sweep_grid_runs_resumes_and_reports(tmp_path, monkeypatch):
     # the arm's change of the baseline is its combination's AUC minus the anchor's
     ref, on = table.iloc[0], table[table["label"] == "on: delta=1"].iloc[0]
     assert on["d_base"] == pytest.approx(on["base_auc"] - ref["base_auc"])
+
+    # `report all` draws the ablation of every grid that sweeps
+    res = cli.invoke(
+        app,
+        [
+            "report",
+            "all",
+            "--tracking-uri",
+            uri,
+            "--config",
+            str(cfg),
+            "-p",
+            "paper",
+            "--out",
+            "all",
+        ],
+    )
+    assert res.exit_code == 0, res.output
+    assert (tmp_path / "all" / "ablation_sw.png").exists()
+    assert "ablation_sw" in (tmp_path / "all" / "REPORT.md").read_text()
 
 
 def test_ablation_needs_a_sweep(tmp_path):
