@@ -13,7 +13,9 @@ Per arm and REAL instance (eps), on the early window (the first ``ceil(early_fra
 the n evaluation points every curve of the grid has, as in the claims), per seed
 AUC = mean of ``eval/return`` over the window; then, with percentile bootstrap intervals from
 `realctl.report.claims`' settings (paired by seed when all the curves involved have the same
-seeds, else each curve resampled on its own; a fresh ``default_rng(rng_seed)`` per statistic):
+seeds, else each curve resampled on its own; curves with more seeds than the others of a
+statistic (an anchor run with 10 seeds, an arm with 5) are cut to the seeds all of them share,
+so the comparison stays paired; a fresh ``default_rng(rng_seed)`` per statistic):
 
 - ``claim``: the claim's effect inside the arm's combination, AUC(REAL) - AUC(baseline), with
   its verdict (holds / contradicted / not shown, at least ``min_seeds`` seeds per curve);
@@ -232,6 +234,11 @@ def ablation_table(
             for stat, t in terms.items():
                 if arm.direction in ("ref", "alt") and stat != "claim":
                     continue  # an anchor against itself
+                # Pair by seed over the seeds every curve of the statistic has (an arm run
+                # with fewer seeds than its anchor is compared on its own seeds).
+                common = sorted(set.intersection(*(set(x.index) for x, _ in t)))
+                if len(common) >= 2:
+                    t = [(x.loc[common], sign) for x, sign in t]
                 rng = np.random.default_rng(settings.rng_seed)
                 eff, lo, hi, paired = bootstrap_sum(
                     t, resamples=settings.resamples, confidence=settings.confidence, rng=rng
