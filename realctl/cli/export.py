@@ -26,7 +26,8 @@ def export(
     """Write the tidy CSV of a grid: one row per (run, metric, step), all run statuses.
 
     Columns: grid, profile, env, variant, eps, seed, metric, step, value, run_id, status
-    (eps empty for the mean baseline). Filter on status to keep finished runs only.
+    (eps empty for the mean baseline); a grid with a [sweep] adds ``sweep`` (the combination's
+    label) and one column per swept field. Filter on status to keep finished runs only.
     """
     del config  # accepted for symmetry with the other commands
     uri = None
@@ -36,6 +37,7 @@ def export(
         if df.empty:
             exp = schema.experiment_name(grid, profile)
             raise col.NoRunsError(f"no runs with metrics in experiment {exp!r} at {uri}")
+        df = col.export_frame(df, col.sweep_table(uri, grid, profile))
     except (col.ReportError, MlflowException) as exc:
         raise fail(error_line(exc, uri, (grid,), profile)) from None
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -31,7 +31,7 @@ from realctl.report.claims import (
     common_steps,
     per_seed,
 )
-from realctl.report.collect import Curve, curves_in
+from realctl.report.collect import Curve, curves_in, make_curve
 from realctl.report.plots import aggregate, curve_color, curve_label, style_ax
 
 EQUIVALENT, DIFFERENT, NOT_SHOWN = "equivalent", "different", "not shown"
@@ -40,6 +40,7 @@ COLUMNS = (
     "curve",
     "variant",
     "eps",
+    "sweep",
     "metric",
     "profile_a",
     "profile_b",
@@ -58,7 +59,9 @@ COLUMNS = (
     "paired",
     "note",
 )
-CURVE_COLUMNS = ("profile", "variant", "eps", "label", "step", "mean", "lo", "hi", "n_seeds")
+CURVE_COLUMNS = (
+    "profile", "variant", "eps", "label", "step", "mean", "lo", "hi", "n_seeds", "sweep"
+)  # fmt: skip
 
 
 @dataclass
@@ -66,6 +69,7 @@ class Comparison:
     curve: str
     variant: str
     eps: float | None
+    sweep: str
     metric: str
     profile_a: str
     profile_b: str
@@ -106,8 +110,10 @@ def compare(
     both = [c for c in curves_in(a_sub) if c in set(curves_in(b_sub))]
     out = []
     for curve in both if curves is None else curves:
-        variant, eps = curve
-        res = Comparison(curve_label(*curve), variant, eps, metric, profile_a, profile_b)
+        sweep = str(curve[2]) if len(curve) > 2 else ""
+        res = Comparison(
+            curve_label(*curve), curve[0], curve[1], sweep, metric, profile_a, profile_b
+        )
         res.margin = margin
         res.interval = f"{1 - 2 * settings.equivalence_alpha:.0%} bootstrap"
         ta, tb = per_seed(df_a, metric, curve), per_seed(df_b, metric, curve)
@@ -169,8 +175,7 @@ def curves_frame(
 
 def plot_overlay(ax, data: pd.DataFrame, curve: Curve, profiles: tuple[str, str]):
     """One curve of both profiles on ``ax``: A solid, B dashed, same colour; returns ax."""
-    variant, eps = curve
-    color = curve_color(variant, eps)
+    color = curve_color(curve[0], curve[1])
     for prof, style in zip(profiles, ("-", "--"), strict=True):
         rows = data[(data["profile"] == prof) & (data["label"] == curve_label(*curve))]
         if rows.empty:
@@ -201,7 +206,8 @@ def figure(
     fig = Figure(figsize=(4.2 * n, 3.4), layout="constrained")
     axes = fig.subplots(1, n, squeeze=False)[0]
     for ax, res in zip(axes, results, strict=False):
-        plot_overlay(ax, data, (res.variant, res.eps), (res.profile_a, res.profile_b))
+        curve = make_curve(res.variant, res.eps, res.sweep)
+        plot_overlay(ax, data, curve, (res.profile_a, res.profile_b))
         ax.set_xlabel(xlabel)
         ax.set_ylabel(metric)
         if res.k:
@@ -302,7 +308,7 @@ def run_compare(
     )
     if not results:
         raise col.NoRunsError(f"{profile_a} and {profile_b} have no curve of {grid} in common")
-    curves = [(r.variant, r.eps) for r in results]
+    curves = [make_curve(r.variant, r.eps, r.sweep) for r in results]
     data = curves_frame(
         frames[profile_a],
         frames[profile_b],
@@ -319,7 +325,7 @@ def run_compare(
     for prof, rec in zip((profile_a, profile_b), records, strict=True):
         # One config per curve within each profile; the profiles differ by design.
         runs, warn = provenance.audit(frames[prof], rec, curves)
-        by_curve.update({(f"{prof}:{v}", e): ids for (v, e), ids in runs.items()})
+        by_curve.update({(f"{prof}:{c[0]}", *c[1:]): ids for c, ids in runs.items()})
         if warn:
             warnings.append(f"{prof}: {warn}")
     prov = provenance.build(

@@ -6,9 +6,10 @@ backend state is touched; the CLI saves it. The returned ``data`` frame holds ex
 numbers drawn, so the CSV next to the image can be checked against the store.
 
 Curve CSV layout (fig2, cosine, fig4, fig5): ``panel, variant, eps, label, step, mean, lo, hi,
-n_seeds``; a curve drawn in both panels appears once per panel. ``lo``/``hi`` are the band
-clipped to the metric's possible range (`BOUNDS`), as drawn; each figure refuses runs of another
-env than its own (`FIGURE_ENV`, `WrongEnvError`).
+n_seeds, sweep``; a curve drawn in both panels appears once per panel. In a grid with a
+[sweep] each requested (variant, eps) is drawn once per combination (``sweep`` its label, ""
+without one). ``lo``/``hi`` are the band clipped to the metric's possible range (`BOUNDS`), as
+drawn; each figure refuses runs of another env than its own (`FIGURE_ENV`, `WrongEnvError`).
 fig3 CSV layout: ``panel, label, member, s_next, value`` (panel "a": p(s'|s,a) per member and
 "true", member -1 for the true dynamics; panel "b": the adversary's Q per member, s_next -1).
 """
@@ -28,6 +29,7 @@ from realctl.report.collect import (
     NoRunsError,
     ReportError,
     curves_in,
+    expand_curves,
     missing_seeds_in,
     select_curve,
 )
@@ -64,7 +66,18 @@ ADVERSARY_COLUMNS = (
     "n_seeds",
     "x",
 )
-CURVE_COLUMNS = ("panel", "variant", "eps", "label", "step", "mean", "lo", "hi", "n_seeds")
+CURVE_COLUMNS = (
+    "panel",
+    "variant",
+    "eps",
+    "label",
+    "step",
+    "mean",
+    "lo",
+    "hi",
+    "n_seeds",
+    "sweep",
+)
 FIG3_COLUMNS = ("panel", "label", "member", "s_next", "value")
 FROZENLAKE_DOWN = 1  # gymnasium FrozenLake actions: 0 Left, 1 Down, 2 Right, 3 Up
 
@@ -150,7 +163,7 @@ def seed_warning(
     missing = missing_seeds_in(sub, expected, curves)
     if not missing:
         return None
-    parts = [f"{curve_label(v, e)}: {', '.join(map(str, s))}" for (v, e), s in missing.items()]
+    parts = [f"{curve_label(*c)}: {', '.join(map(str, s))}" for c, s in missing.items()]
     return "missing seeds: " + "; ".join(parts)
 
 
@@ -177,12 +190,12 @@ def _two_panel(
     """(a) REAL at every eps; (b) REAL at ``compare_eps`` vs the mean baseline.
 
     Refuses (`WrongEnvError`) runs of another env than ``env``; bands are clipped to
-    ``BOUNDS[(env, metric)]``.
+    ``BOUNDS[(env, metric)]``. In a swept grid each curve is drawn per combination.
     """
     check_env(name, env, _envs(df))
     bounds = BOUNDS.get((env, metric))
-    curves_a = _real(eps_values)
-    curves_b = [("real", float(compare_eps)), BASELINE]
+    curves_a = expand_curves(df, _real(eps_values))
+    curves_b = expand_curves(df, [("real", float(compare_eps)), BASELINE])
     _require(df, metric, curves_a + curves_b)
     agg_a = aggregate(df, metric, band, curves=curves_a, bounds=bounds)
     agg_b = aggregate(df, metric, band, curves=curves_b, bounds=bounds)
@@ -299,9 +312,10 @@ def cosine(
     bounds = BOUNDS[("frozenlake", COSINE)]
     sub = df[df["metric"] == COSINE]
     if eps_values is None:
-        curves = [c for c in curves_in(sub) if c != BASELINE] + [BASELINE]
+        curves = [c for c in curves_in(sub) if c[0] != BASELINE[0]]
     else:
-        curves = _real(eps_values) + [BASELINE]
+        curves = expand_curves(sub, _real(eps_values))
+    curves += expand_curves(sub, [BASELINE])
     _require(df, COSINE, curves)
     agg = aggregate(df, COSINE, band, curves=curves, bounds=bounds)
     fig = Figure(figsize=(6, 4), layout="constrained")

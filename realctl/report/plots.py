@@ -14,10 +14,10 @@ import pandas as pd
 from matplotlib.axes import Axes
 from matplotlib.ticker import MaxNLocator
 
-from realctl.report.collect import Curve, curves_in, select_curve
+from realctl.report.collect import Curve, curve_sweep, curves_in, select_curve
 
 BANDS = ("std", "sem", "ci95")
-AGG_COLUMNS = ("variant", "eps", "label", "step", "mean", "lo", "hi", "n_seeds")
+AGG_COLUMNS = ("variant", "eps", "label", "step", "mean", "lo", "hi", "n_seeds", "sweep")
 BASELINE_LABEL = "Model-based baseline"
 
 # Fixed colours per eps so a given instance looks the same in every panel and figure.
@@ -25,16 +25,24 @@ _EPS_COLORS = {0.0: "#1f77b4", 0.3: "#ff7f0e", 0.6: "#2ca02c", 0.9: "#d62728", 1
 _EXTRA_COLORS = ("#8c564b", "#e377c2", "#bcbd22", "#17becf", "#7f7f7f")
 _BASELINE_COLOR = "#222222"
 _MEMBER_COLORS = ("#4c72b0", "#dd8452", "#55a868", "#c44e52", "#8172b3", "#937860")
+# Curves of sweep combinations: one colour per drawn curve, in order (matplotlib's tab20).
+_SWEEP_COLORS = (
+    "#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#7f7f7f",
+    "#bcbd22", "#17becf", "#aec7e8", "#ffbb78", "#98df8a", "#ff9896", "#c5b0d5", "#c49c94",
+    "#f7b6d2", "#c7c7c7", "#dbdb8d", "#9edae5",
+)  # fmt: skip
 
 
-def curve_label(variant: str, eps: float | None) -> str:
-    """``"REAL ε=0.3"`` for a REAL instance, ``"Model-based baseline"`` for the mean baseline."""
+def curve_label(variant: str, eps: float | None, sweep: str = "") -> str:
+    """``"REAL ε=0.3"`` for a REAL instance, ``"Model-based baseline"`` for the mean baseline;
+    a sweep combination's label follows in brackets (``"REAL ε=0.3 [delta=1]"``)."""
+    suffix = f" [{sweep}]" if sweep else ""
     if variant == "mean":
-        return BASELINE_LABEL
+        return BASELINE_LABEL + suffix
     if eps is None or (isinstance(eps, float) and math.isnan(eps)):
-        return variant
+        return variant + suffix
     name = "REAL" if variant == "real" else variant
-    return f"{name} ε={float(eps):g}"
+    return f"{name} ε={float(eps):g}{suffix}"
 
 
 def curve_color(variant: str, eps: float | None) -> str:
@@ -76,7 +84,7 @@ def aggregate(
 
     ``df``: the tidy frame of `realctl.report.collect.collect` (at least ``variant, eps, seed,
     metric, step, value``). Returns columns `AGG_COLUMNS` = ``variant, eps, label, step, mean,
-    lo, hi, n_seeds``, one row per (curve, step), curves in the order of ``curves`` (default:
+    lo, hi, n_seeds, sweep``, one row per (curve, step), curves in the order of ``curves`` (default:
     REAL by eps, then the baseline), steps ascending.
 
     Bands, over the n seeds that have a point at that step (sample statistics, ddof=1):
@@ -106,17 +114,18 @@ def aggregate(
         lo, hi = stats["mean"] - half, stats["mean"] + half
         if bounds is not None:
             lo, hi = lo.clip(bounds[0], bounds[1]), hi.clip(bounds[0], bounds[1])
-        variant, eps = curve
+        variant, eps, sweep = curve[0], curve[1], curve_sweep(curve)
         part = pd.DataFrame(
             {
                 "variant": variant,
                 "eps": np.nan if eps is None else float(eps),
-                "label": curve_label(variant, eps),
+                "label": curve_label(variant, eps, sweep),
                 "step": stats.index.to_numpy(dtype=np.int64),
                 "mean": stats["mean"].to_numpy(),
                 "lo": lo.to_numpy(),
                 "hi": hi.to_numpy(),
                 "n_seeds": stats["n_seeds"].to_numpy(dtype=np.int64),
+                "sweep": sweep,
             }
         )
         parts.append(part)
@@ -147,14 +156,18 @@ def plot_curves(
 ) -> Axes:
     """Draw each curve of ``agg`` (from `aggregate`) as a mean line with a shaded lo..hi band.
 
-    Curves are drawn in the frame's order, coloured per eps (`curve_color`); each legend entry
-    says over how many seeds its curve is (``n=10``, or ``n=8-10`` where seeds end early).
-    ``integer_x``: ticks at whole steps only (iterations).
+    Curves are drawn in the frame's order, coloured per eps (`curve_color`); when any curve
+    is a sweep combination, one colour per curve instead (same-eps curves must differ). Each
+    legend entry says over how many seeds its curve is (``n=10``, or ``n=8-10`` where seeds end
+    early). ``integer_x``: ticks at whole steps only (iterations).
     """
-    for label, rows in agg.groupby("label", sort=False):
+    swept = "sweep" in agg.columns and bool((agg["sweep"].fillna("") != "").any())
+    for i, (label, rows) in enumerate(agg.groupby("label", sort=False)):
         first = rows.iloc[0]
         eps = None if pd.isna(first["eps"]) else float(first["eps"])
-        color = curve_color(first["variant"], eps)
+        color = (
+            _SWEEP_COLORS[i % len(_SWEEP_COLORS)] if swept else curve_color(first["variant"], eps)
+        )
         x = rows["step"].to_numpy()
         n_lo, n_hi = int(rows["n_seeds"].min()), int(rows["n_seeds"].max())
         n = f"n={n_hi}" if n_lo == n_hi else f"n={n_lo}-{n_hi}"
@@ -235,4 +248,43 @@ def plot_adversary_q(
     ax.axhline(0, color="0.5", linewidth=0.6)
     if title:
         ax.set_title(title)
+    return style_ax(ax)
+
+
+# Marker per ablation row group (realctl.report.ablation directions).
+_FOREST_STYLE = {
+    "ref": ("#222222", "D"),
+    "on": ("#1f77b4", "o"),
+    "alt": ("#d62728", "D"),
+    "off": ("#ff7f0e", "o"),
+    "all": ("#9467bd", "s"),
+}
+
+
+def plot_forest(
+    ax: Axes,
+    effect: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    labels: Sequence[str],
+    *,
+    groups: Sequence[str] | None = None,
+    title: str | None = None,
+) -> Axes:
+    """A forest plot: row i (top to bottom) a point at effect[i] with a line from lo[i] to hi[i],
+    labelled labels[i]; a vertical line at 0. ``groups`` (one per row) picks colour and marker
+    (`_FOREST_STYLE` keys; others grey). NaN rows are left empty (their label stays)."""
+    n = len(labels)
+    y = np.arange(n)[::-1]
+    for i in range(n):
+        color, marker = _FOREST_STYLE.get(groups[i] if groups else "", ("#7f7f7f", "o"))
+        if np.isnan(effect[i]):
+            continue
+        ax.plot([lo[i], hi[i]], [y[i], y[i]], color=color, linewidth=1.4)
+        ax.plot([effect[i]], [y[i]], marker=marker, color=color, markersize=5)
+    ax.axvline(0.0, color="0.4", linewidth=0.8, linestyle="--")
+    ax.set_yticks(y, labels)
+    ax.set_ylim(-0.7, n - 0.3)
+    if title:
+        ax.set_title(title, fontsize="medium")
     return style_ax(ax)

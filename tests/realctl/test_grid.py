@@ -263,3 +263,13 @@ def test_member_options_are_in_the_cell_hash():
     assert cell.params()["model"] == "gaussian" and cell.params()["bootstrap"] == "False"
     fl = next(c for c in exps.cells("frozenlake", "paper_bootstrap") if c.name.endswith("s0"))
     assert fl.config.bootstrap and fl.params()["bootstrap"] == "True"
+
+
+def test_a_switch_to_the_authors_code_changes_the_hash():
+    import dataclasses
+
+    exps = load(ROOT / "experiments.toml")
+    cell = exps.cells("frozenlake", "paper")[0]
+    assert cell.key == PINNED_KEYS[("frozenlake", cell.name)]
+    lowest = dataclasses.replace(cell.config, argmax_ties="lowest")
+    assert dataclasses.replace(cell, config=lowest).key != cell.key
