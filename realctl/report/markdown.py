@@ -52,7 +52,7 @@ def shown_uri(uri: str, cwd: Path | None = None, home: Path | None = None) -> st
     """The store as REPORT.md names it, without this machine's absolute paths (the report is
     committed and shared): a sqlite file relative to the working folder (``sqlite:///mlflow.db``),
     else under ``~``, else ``sqlite:///…/<file>``; a server URI without its user:password@.
-    The provenance sidecars keep the full URI."""
+    The provenance sidecars record the same."""
     from urllib.parse import urlsplit, urlunsplit
 
     if uri.startswith("sqlite:///"):

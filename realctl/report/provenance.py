@@ -169,7 +169,14 @@ def build(
     records: pd.DataFrame,
     runs_by_curve: dict[Curve, list[str]],
 ) -> Provenance:
-    """A `Provenance` for output ``name`` from the runs of each curve."""
+    """A `Provenance` for output ``name`` from the runs of each curve.
+
+    The store is recorded as REPORT.md names it (`markdown.shown_uri`: relative to the working
+    folder or ``~``, no password): figures and their sidecars are committed and shared, and
+    must not carry this machine's paths.
+    """
+    from realctl.report.markdown import shown_uri
+
     ids = sorted({r for rs in runs_by_curve.values() for r in rs})
     versions = records.loc[records["run_id"].isin(ids), "code_version"]
     return Provenance(
@@ -177,7 +184,7 @@ def build(
         grid=grid,
         profile=profile,
         band=band,
-        tracking_uri=tracking_uri,
+        tracking_uri=shown_uri(tracking_uri),
         report_version=report_version,
         code_versions=sorted(set(versions.replace("", "<untagged>"))),
         run_ids=ids,
