@@ -239,17 +239,6 @@ def markdown_table(results: Sequence[Comparison]) -> str:
 # ------------------------------------------------------------------------- the whole report
 
 
-def env_of(records: pd.DataFrame, grid: str) -> str:
-    """The env of a grid's runs ("cartpole", from their ``env`` param, which may be a gymnasium
-    id such as "CartPole-v1"), else the grid's name."""
-    for params in records.get("params", []):
-        env = str(params.get("env", "")).lower() if isinstance(params, dict) else ""
-        for known in DEFAULT_MARGINS:
-            if known in env:
-                return known
-    return grid
-
-
 @dataclass
 class CompareOutput:
     results: list[Comparison]
@@ -278,7 +267,7 @@ def run_compare(
 
     from realctl import schema
     from realctl.report import collect as col
-    from realctl.report import provenance
+    from realctl.report import figures, provenance
     from realctl.report.figures import FigureResult
     from realctl.reproduce import save_figure
 
@@ -293,7 +282,8 @@ def run_compare(
             )
         frames[prof] = df
         records.append(col.run_records(tracking_uri, grid, prof))
-    env = env_of(records[0], grid)
+    envs = [figures.env_family(e) for e in records[0]["env"].unique() if isinstance(e, str) and e]
+    env = envs[0] if envs else grid
     margin = DEFAULT_MARGINS.get(env, 0.0) if margin is None else margin
     if not margin > 0:
         raise col.ReportError(f"no equivalence margin known for {grid!r}; pass --margin")

@@ -143,6 +143,27 @@ def style_ax(ax: Axes) -> Axes:
     return ax
 
 
+def label_ax(
+    ax: Axes,
+    *,
+    xlabel: str | None = None,
+    ylabel: str | None = None,
+    title: str | None = None,
+    legend: bool = True,
+    legend_size: str = "small",
+) -> Axes:
+    """Axis labels, title and (if ``legend``) a frameless legend, each only where given."""
+    if xlabel:
+        ax.set_xlabel(xlabel)
+    if ylabel:
+        ax.set_ylabel(ylabel)
+    if title:
+        ax.set_title(title)
+    if legend:
+        ax.legend(frameon=False, fontsize=legend_size)
+    return ax
+
+
 def plot_curves(
     ax: Axes,
     agg: pd.DataFrame,
@@ -180,14 +201,7 @@ def plot_curves(
         )
         lo, hi = rows["lo"].to_numpy(dtype=float), rows["hi"].to_numpy(dtype=float)
         ax.fill_between(x, lo, hi, color=color, alpha=alpha, linewidth=0)
-    if xlabel:
-        ax.set_xlabel(xlabel)
-    if ylabel:
-        ax.set_ylabel(ylabel)
-    if title:
-        ax.set_title(title)
-    if legend and not agg.empty:
-        ax.legend(frameon=False, fontsize="small")
+    label_ax(ax, xlabel=xlabel, ylabel=ylabel, title=title, legend=legend and not agg.empty)
     if integer_x:
         ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     return style_ax(ax)

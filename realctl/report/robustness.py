@@ -29,7 +29,7 @@ from matplotlib.patches import Rectangle
 from realctl.report import claims as claims_mod
 from realctl.report.collect import Curve, curves_in, select_curve
 from realctl.report.figures import FigureResult
-from realctl.report.plots import aggregate, curve_color, curve_label, style_ax
+from realctl.report.plots import aggregate, curve_color, curve_label, label_ax, style_ax
 from realctl.robustness import FROZENLAKE_EXTRA, STATS, Results
 
 BASELINE: Curve = ("mean", None)
@@ -184,14 +184,10 @@ def plot_sweep(
         )  # fmt: skip
     if nominal is not None:
         ax.axvline(nominal, color="0.4", linestyle=":", linewidth=1.0, label="nominal")
-    if xlabel:
-        ax.set_xlabel(xlabel)
-    if ylabel:
-        ax.set_ylabel(ylabel)
-    if title:
-        ax.set_title(title)
-    if legend and not agg.empty:
-        ax.legend(frameon=False, fontsize="x-small")
+    label_ax(
+        ax, xlabel=xlabel, ylabel=ylabel, title=title, legend=legend and not agg.empty,
+        legend_size="x-small",
+    )  # fmt: skip
     return style_ax(ax)
 
 
