@@ -7,6 +7,8 @@ by REINFORCE to minimise the main player's return: its reward is -r, and as the 
 subtracted return we use minus the main player's (normalised) GAE advantage of the same step,
 i.e. -(G_t - V(s_t)); V(s_t) does not depend on the member chosen at t, so it is a valid
 baseline. Only the steps where the policy (not the eps coin) chose enter the gradient.
+With `adversary_baseline = "none"` (the authors' code) the caller passes the main player's raw
+return-to-go instead of its advantage: REINFORCE on -G_t with no baseline.
 """
 
 from __future__ import annotations
@@ -14,6 +16,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import torch
+from torch import nn
 
 from real.planners.ppo import mlp
 from real.planners.reinforce import reinforce_update
@@ -35,8 +38,11 @@ class Adversary:
         minibatch: int,
         generator: torch.Generator,
         device: torch.device | str = "cpu",
+        l2_input: bool = False,
+        act: type[nn.Module] = nn.Tanh,
     ) -> None:
-        self.net = mlp(obs_dim + act_dim, hidden, n_members, generator).to(device)
+        self.net = mlp(obs_dim + act_dim, hidden, n_members, generator, act, l2_input=l2_input)
+        self.net = self.net.to(device)
         self.opt = torch.optim.Adam(self.net.parameters(), lr=lr)
         self.n_members, self.eps, self.epochs, self.minibatch = n_members, eps, epochs, minibatch
         self.gen = generator
@@ -63,7 +69,8 @@ class Adversary:
         main_adv: torch.Tensor,
     ) -> float:
         """REINFORCE step(s) on the policy-chosen steps. All inputs flattened: (N, o), (N, a),
-        (N,), (N,) bool, (N,) the main player's normalised advantage."""
+        (N,), (N,) bool, (N,) the main player's normalised advantage (or, without a baseline,
+        its raw return-to-go); the adversary's signal is its negation."""
         keep = from_policy
         x = torch.cat([obs, act], -1)[keep]
         return reinforce_update(

@@ -84,6 +84,7 @@ _POSITIVE = {
     "adversary_lr",
     "policy_var",
     "adversary_epochs",
+    "critic_lr",
 }
 _FROZENLAKE_CHOICES = (
     "argmax_ties",
@@ -102,6 +103,17 @@ def _check_choice(cfg: object, name: str) -> None:
     value = getattr(cfg, name)
     if value not in options:
         raise ConfigError(name, f"must be one of {', '.join(map(repr, options))}, got {value!r}")
+
+
+_CONTINUOUS_CHOICES = (
+    "model_fit_rows",
+    "model_shuffle",
+    "adversary_baseline",
+    "cut_bootstrap",
+    "model_action",
+)
+# The continuous nets `prelu` may name (the dynamics members stay ReLU, as in the authors' code).
+PRELU_NETS: tuple[str, ...] = ("policy", "critic", "adversary", "reward")
 
 
 # Fields that are probabilities.
@@ -225,6 +237,35 @@ class ContinuousConfig:
     model: Literal["deterministic", "gaussian"] = "deterministic"
     # Each member fits its own bootstrap resample of the buffer, redrawn at every fit.
     bootstrap: bool = False
+    # Switches restoring quirks of the authors' Deterministic_model_code (docs/REPRODUCTION.md);
+    # the defaults are realctl's behaviour, the other value the authors'.
+    # Every net (dynamics, reward, policy, critic, adversary) sees x / ||x|| of its concatenated
+    # input instead of z-scored (models) or raw (policy, critic, adversary) inputs.
+    l2_inputs: bool = False
+    # Rows the model fit uses: the whole FIFO buffer ("buffer") or its oldest samples_per_iter
+    # rows ("oldest": the authors' permutation over the new batch's size indexing the buffer).
+    model_fit_rows: Literal["buffer", "oldest"] = "buffer"
+    # Fit minibatch order: a fresh permutation per member every epoch ("epoch") or one per member
+    # per fit, reused by every epoch ("fit").
+    model_shuffle: Literal["epoch", "fit"] = "epoch"
+    # tanh on the policy's output: CartPole logits / Pendulum mean bounded to [-1, 1].
+    policy_tanh: bool = False
+    # Adversary REINFORCE signal: minus the main player's normalised advantage ("advantage") or
+    # minus its raw return-to-go, no baseline ("none").
+    adversary_baseline: Literal["advantage", "none"] = "advantage"
+    # Bootstrap of a cut (truncated) imagined rollout: gamma * V(s') of the next state
+    # ("next_value") or V(s) of the last state acted from, undiscounted ("last_value").
+    cut_bootstrap: Literal["next_value", "last_value"] = "next_value"
+    # The Pendulum action the models and the adversary see: the torque clipped to the env's
+    # range ("clipped") or the raw Gaussian sample ("raw"). CartPole's action is an index.
+    model_action: Literal["clipped", "raw"] = "clipped"
+    # Nets with PReLU hidden activations instead of tanh (policy, critic, adversary) or ReLU
+    # (reward net): any of PRELU_NETS.
+    prelu: tuple[str, ...] = ()
+    # The critic's Adam rate; None: ppo_lr, one rate for policy and critic.
+    critic_lr: float | None = None
+    # Entropy bonus coefficient in the actor loss (pl - coef * entropy).
+    entropy_coef: float = 0.0
 
     def __post_init__(self) -> None:
         _check_common(self)
@@ -236,6 +277,25 @@ class ContinuousConfig:
             )
         if self.model not in MODELS:
             raise ConfigError("model", f"must be one of {', '.join(MODELS)}, got {self.model!r}")
+        for name in _CONTINUOUS_CHOICES:
+            _check_choice(self, name)
+        if self.model_action == "raw" and self.env != "pendulum":
+            raise ConfigError(
+                "model_action", "'raw' applies to pendulum only (CartPole's action is an index)"
+            )
+        for i, net in enumerate(self.prelu):
+            if net not in PRELU_NETS:
+                raise ConfigError(
+                    f"prelu[{i}]", f"must be one of {', '.join(map(repr, PRELU_NETS))}, got {net!r}"
+                )
+            if net in self.prelu[:i]:
+                raise ConfigError(f"prelu[{i}]", f"duplicate net {net!r}")
+        if self.critic_lr is not None and (
+            isinstance(self.critic_lr, bool) or not isinstance(self.critic_lr, (int, float))
+        ):
+            raise ConfigError("critic_lr", f"must be a number, got {self.critic_lr!r}")
+        if self.entropy_coef < 0:
+            raise ConfigError("entropy_coef", f"must be >= 0, got {self.entropy_coef}")
 
 
 CellConfig = FrozenLakeConfig | ContinuousConfig

@@ -11,7 +11,9 @@ Each iteration i = 1..cfg.iterations:
 Metrics are logged at step = i (no step-0 point: the first point is after one iteration, i.e.
 after i * samples_per_iter real samples, which `env/samples` also records).
 
-Unlike the authors' code the whole buffer (not its oldest 1000 samples) is used for fitting.
+Unlike the authors' code the whole buffer (not its oldest 1000 samples) is used for fitting;
+`model_fit_rows = "oldest"` restores theirs. The other switches for the authors' quirks
+(docs/REPRODUCTION.md) act inside the nets (`build_agent`) and the PPO / adversary updates.
 """
 
 from __future__ import annotations
@@ -22,10 +24,11 @@ from collections.abc import Callable
 
 import numpy as np
 import torch
+from torch import nn
 
 from real.adversary import Adversary
 from real.config import ContinuousConfig
-from real.continuous_envs import evaluate, make_env, spec, to_env_action
+from real.continuous_envs import evaluate, make_env, spec, to_env_action, to_model_action
 from real.diagnostics import continuous_picks_worst, ensemble_disagreement, subsample
 from real.model_env import StartSampler, ensemble_step, imagine
 from real.models.deterministic import DeterministicEnsemble, ModelFitter, RewardNet
@@ -79,9 +82,18 @@ class _Laps:
 
 
 def _collect(
-    env, ppo: PPO, env_name: str, n: int, seed: int, device: torch.device
+    env,
+    ppo: PPO,
+    env_name: str,
+    n: int,
+    seed: int,
+    device: torch.device,
+    model_action: str = "clipped",
 ) -> tuple[torch.Tensor, ...]:
-    """n real transitions with the current policy; an episode restarts whenever one ends."""
+    """n real transitions with the current policy; an episode restarts whenever one ends.
+
+    The stored action is what the models see (`to_model_action`); the env gets the clipped one.
+    """
     obs_l, act_l, nxt_l, rew_l = [], [], [], []
     obs, _ = env.reset(seed=seed)
     for _ in range(n):
@@ -91,7 +103,7 @@ def _collect(
         env_a = int(a.item()) if env_name == "cartpole" else a_env[0].cpu().numpy()
         nxt, r, term, trunc, _ = env.step(env_a)
         obs_l.append(obs)
-        act_l.append(a_env[0].cpu().numpy())
+        act_l.append(to_model_action(env_name, a, model_action)[0].cpu().numpy())
         nxt_l.append(nxt)
         rew_l.append(r)
         obs = env.reset()[0] if (term or trunc) else nxt
@@ -100,6 +112,30 @@ def _collect(
         return torch.as_tensor(np.asarray(x, dtype=np.float32), device=device)
 
     return t(obs_l), t(act_l), t(nxt_l), t(rew_l)
+
+
+def activation(cfg: ContinuousConfig, net: str, default: type[nn.Module] = nn.Tanh):
+    """The hidden activation of `net` ("policy", "critic", "adversary", "reward"): PReLU when
+    cfg.prelu names it (the authors' nets), else realctl's (tanh; the reward net ReLU)."""
+    return nn.PReLU if net in cfg.prelu else default
+
+
+def fit_rows(cfg: ContinuousConfig, data: list[torch.Tensor]) -> list[torch.Tensor]:
+    """The buffer rows the model fit uses: all of them, or with `model_fit_rows = "oldest"` the
+    oldest samples_per_iter (the authors' `improve_model` draws its permutation over the new
+    batch's size but indexes the whole buffer, oldest rows first)."""
+    if cfg.model_fit_rows == "oldest":
+        return [d[: cfg.samples_per_iter] for d in data]
+    return list(data)
+
+
+def adversary_signal(cfg: ContinuousConfig, adv: torch.Tensor, ret: torch.Tensor) -> torch.Tensor:
+    """What the adversary's REINFORCE negates, (T, B): the main player's advantage normalised
+    over the batch (realctl), or its raw return-to-go ret (`adversary_baseline = "none"`, the
+    authors': no baseline, the bootstrap of cut rollouts included)."""
+    if cfg.adversary_baseline == "none":
+        return ret
+    return (adv - adv.mean()) / (adv.std() + 1e-8)
 
 
 def build_agent(
@@ -118,9 +154,22 @@ def build_agent(
     sp = spec(cfg.env)
     members = GaussianEnsemble if cfg.model == "gaussian" else DeterministicEnsemble
     ensemble = members(
-        cfg.n_members, sp.obs_dim, sp.act_dim, cfg.model_hidden, gen, residual=cfg.model_residual
+        cfg.n_members,
+        sp.obs_dim,
+        sp.act_dim,
+        cfg.model_hidden,
+        gen,
+        residual=cfg.model_residual,
+        l2_inputs=cfg.l2_inputs,
     ).to(dev)
-    reward_net = RewardNet(sp.obs_dim, sp.act_dim, cfg.reward_hidden, gen).to(dev)
+    reward_net = RewardNet(
+        sp.obs_dim,
+        sp.act_dim,
+        cfg.reward_hidden,
+        gen,
+        l2_inputs=cfg.l2_inputs,
+        activation=activation(cfg, "reward", nn.ReLU),
+    ).to(dev)
     ppo = PPO(
         sp.obs_dim,
         sp.n_actions,
@@ -136,6 +185,13 @@ def build_agent(
         lam=cfg.gae_lambda,
         generator=gen,
         device=dev,
+        l2_input=cfg.l2_inputs,
+        tanh_out=cfg.policy_tanh,
+        policy_act=activation(cfg, "policy"),
+        critic_act=activation(cfg, "critic"),
+        critic_lr=cfg.critic_lr,
+        entropy_coef=cfg.entropy_coef,
+        cut_bootstrap=cfg.cut_bootstrap,
     )
     adv = None
     if adversary if adversary is not None else cfg.variant == "real":
@@ -150,6 +206,8 @@ def build_agent(
             minibatch=cfg.ppo_minibatch,
             generator=gen,
             device=dev,
+            l2_input=cfg.l2_inputs,
+            act=activation(cfg, "adversary"),
         )
     return ensemble, reward_net, ppo, adv
 
@@ -182,6 +240,7 @@ def run_continuous(cfg: ContinuousConfig, sink: MetricsSink, rngs: Rngs) -> None
         gen,
         precision=cfg.precision,  # type: ignore[arg-type]
         bootstrap=cfg.bootstrap,
+        shuffle=cfg.model_shuffle,
     )
     env = make_env(cfg.env)
     buf = _Buffer(cfg.buffer_size)
@@ -198,11 +257,12 @@ def run_continuous(cfg: ContinuousConfig, sink: MetricsSink, rngs: Rngs) -> None
         for it in range(1, cfg.iterations + 1):
             times = _Laps(sync)
             lap = times.lap
-            buf.add(*_collect(env, ppo, cfg.env, cfg.samples_per_iter, rngs.env_seed(), dev))
+            seed = rngs.env_seed()
+            buf.add(*_collect(env, ppo, cfg.env, cfg.samples_per_iter, seed, dev, cfg.model_action))
             lap("collect")
             assert buf.data is not None
             obs, act, nxt, rew = buf.data
-            model_loss, reward_loss = fitter.fit(obs, act, nxt, rew)
+            model_loss, reward_loss = fitter.fit(*fit_rows(cfg, buf.data))
             disagreement = ensemble_disagreement(ensemble, obs, act)
             lap("model_fit")
             starts = StartSampler(cfg.env, obs, cfg.delta, gen)
@@ -215,6 +275,7 @@ def run_continuous(cfg: ContinuousConfig, sink: MetricsSink, rngs: Rngs) -> None
                 n_steps=cfg.imagined_steps,
                 n_parallel=n_par,
                 horizon=horizon,
+                model_action=cfg.model_action,
             )
             lap("imagination")
             adv, ret = ppo.advantages(im.rollouts)
@@ -225,13 +286,12 @@ def run_continuous(cfg: ContinuousConfig, sink: MetricsSink, rngs: Rngs) -> None
                 assert im.member is not None and im.from_policy is not None
                 r = im.rollouts
                 n = r.n
-                a_n = (adv - adv.mean()) / (adv.std() + 1e-8)
                 metrics["adversary/loss"] = adversary.update(
                     r.obs.reshape(n, -1),
                     im.env_action.reshape(n, -1),
                     im.member.reshape(n),
                     im.from_policy.reshape(n),
-                    a_n.reshape(n),
+                    adversary_signal(cfg, adv, ret).reshape(n),
                 )
                 for k, f in enumerate(im.member_fractions(cfg.n_members)):
                     metrics[f"adversary/choice_{k}"] = f

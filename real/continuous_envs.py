@@ -95,6 +95,17 @@ def to_env_action(env: str, raw: torch.Tensor) -> torch.Tensor:
     return raw.clamp(-PD_MAX_TORQUE, PD_MAX_TORQUE).reshape(-1, 1)
 
 
+def to_model_action(env: str, raw: torch.Tensor, model_action: str = "clipped") -> torch.Tensor:
+    """The action the models and the adversary see: (B,) or (B, 1) -> (B, 1) float.
+
+    "clipped": `to_env_action` (the value the env applies). "raw": Pendulum's unclipped Gaussian
+    sample, as the authors' code feeds its nets (CartPole's index is the same either way).
+    """
+    if model_action == "raw":
+        return raw.to(torch.float32).reshape(-1, 1)
+    return to_env_action(env, raw)
+
+
 def termination(env: str, next_obs: torch.Tensor) -> torch.Tensor:
     """Known termination function, batched: next_obs (B, obs_dim) -> (B,) bool.
 

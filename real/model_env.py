@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import torch
 
-from real.continuous_envs import sample_reset, termination, to_env_action
+from real.continuous_envs import sample_reset, termination, to_model_action
 from real.models.deterministic import DeterministicEnsemble, RewardNet
 from real.planners.ppo import Rollouts
 
@@ -99,11 +99,13 @@ def imagine(
     n_steps: int,
     n_parallel: int,
     horizon: int,
+    model_action: str = "clipped",
 ) -> Imagined:
     """Roll out `n_parallel` imagined trajectories together for ceil(n_steps / n_parallel) steps.
 
     Termination is the env's known function on the predicted next state; a rollout is
-    truncated (bootstrapped later) at `horizon` steps or at the end of the batch.
+    truncated (bootstrapped later) at `horizon` steps or at the end of the batch. The models and
+    the adversary see `to_model_action(env, a, model_action)` (clipped, or Pendulum's raw sample).
     """
     b = n_parallel
     t_max = math.ceil(n_steps / b)
@@ -122,7 +124,7 @@ def imagine(
     chosen: list[torch.Tensor] = []
     for t in range(t_max):
         a, logp = act_fn(obs)
-        a_env = to_env_action(env, a)
+        a_env = to_model_action(env, a, model_action)
         member = None
         if choose_fn is not None:
             member, fp = choose_fn(obs, a_env)

@@ -247,6 +247,9 @@ def load_policy(state: Mapping[str, object], cfg: ContinuousConfig) -> Policy:
         cfg.policy_hidden,
         cfg.policy_var,
         torch.Generator().manual_seed(0),  # overwritten by the stored weights
+        l2_input=cfg.l2_inputs,
+        tanh_out=cfg.policy_tanh,
+        act=torch.nn.PReLU if "policy" in cfg.prelu else torch.nn.Tanh,
     )
     policy.load_state_dict(state["policy"])  # type: ignore[arg-type]
     return policy.eval()

@@ -134,7 +134,21 @@ ADDED_FIELDS: dict[str, dict[str, Any]] = {
         "adversary_bootstrap": "next_action",
         "learned_eval_start": "start",
     },
-    "continuous": {"precision": "fp32", "model": "deterministic", "bootstrap": False},
+    "continuous": {
+        "precision": "fp32",
+        "model": "deterministic",
+        "bootstrap": False,
+        "l2_inputs": False,
+        "model_fit_rows": "buffer",
+        "model_shuffle": "epoch",
+        "policy_tanh": False,
+        "adversary_baseline": "advantage",
+        "cut_bootstrap": "next_value",
+        "model_action": "clipped",
+        "prelu": (),
+        "critic_lr": None,
+        "entropy_coef": 0.0,
+    },
 }
 DEVICES = ("cpu", "cuda", "auto")
 

@@ -9,17 +9,19 @@ dt=0.02 (CartPole) s' is nearly s, and an MLP approximating the identity wastes 
 Normalisation: inputs (s, a) are z-scored with the buffer's mean/std, refreshed at every fit,
 and targets likewise; the statistics are buffers of the module, so they travel with its state
 dict. The authors' code instead L2-normalises each input vector inside every network
-(x / ||x||), which throws away the input's magnitude; we do not follow that quirk.
+(x / ||x||), which throws away the input's magnitude: `l2_inputs=True` restores that for the
+inputs (the targets stay z-scored).
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Literal
 
 import torch
 from torch import nn
 
-from real.models.ensemble import EnsembleMLP, bootstrap_indices
+from real.models.ensemble import EnsembleMLP, bootstrap_indices, l2_normalise
 from real.models.precision import Bf16Shadow, Precision
 
 
@@ -45,6 +47,7 @@ class DeterministicEnsemble(nn.Module):
         hidden: Sequence[int],
         generator: torch.Generator,
         residual: bool = True,
+        l2_inputs: bool = False,
     ) -> None:
         super().__init__()
         self.n_members, self.obs_dim, self.act_dim, self.residual = (
@@ -53,6 +56,7 @@ class DeterministicEnsemble(nn.Module):
             act_dim,
             residual,
         )
+        self.l2_inputs = l2_inputs
         n_out = obs_dim * self.OUTPUTS_PER_DIM
         self.net = EnsembleMLP(n_members, obs_dim + act_dim, hidden, n_out, generator)
         self.register_buffer("in_mean", torch.zeros(obs_dim + act_dim))
@@ -75,8 +79,11 @@ class DeterministicEnsemble(nn.Module):
         self.out_std.copy_(s)
 
     def normalise_inputs(self, obs: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
-        """(B, o), (B, a) -> (B, o + a) z-scored."""
-        return (torch.cat([obs, act], -1) - self.in_mean) / self.in_std
+        """(B, o), (B, a) -> (B, o + a) z-scored, or divided by its L2 norm (`l2_inputs`)."""
+        x = torch.cat([obs, act], -1)
+        if self.l2_inputs:
+            return l2_normalise(x)
+        return (x - self.in_mean) / self.in_std
 
     def forward_all(self, obs: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
         """Every member's next-state prediction: (B, o), (B, a) -> (E, B, o)."""
@@ -111,15 +118,25 @@ class DeterministicEnsemble(nn.Module):
 class RewardNet(nn.Module):
     """Shared reward model (s, a) -> r, one hidden layer (1x64 in the thesis).
 
-    obs (B, o), act (B, a) -> (B,). Inputs and target are z-scored like the ensemble's.
+    obs (B, o), act (B, a) -> (B,). Inputs and target are z-scored like the ensemble's (inputs
+    L2-normalised instead with `l2_inputs`); `activation` between the hidden layers (ReLU; the
+    authors' PReLU with `nn.PReLU`).
     """
 
     def __init__(
-        self, obs_dim: int, act_dim: int, hidden: Sequence[int], generator: torch.Generator
+        self,
+        obs_dim: int,
+        act_dim: int,
+        hidden: Sequence[int],
+        generator: torch.Generator,
+        *,
+        l2_inputs: bool = False,
+        activation: type[nn.Module] = nn.ReLU,
     ) -> None:
         super().__init__()
         # A one-member EnsembleMLP: same init from `generator`, and it joins the fused fit step.
-        self.net = EnsembleMLP(1, obs_dim + act_dim, hidden, 1, generator)
+        self.net = EnsembleMLP(1, obs_dim + act_dim, hidden, 1, generator, activation=activation)
+        self.l2_inputs = l2_inputs
         self.register_buffer("in_mean", torch.zeros(obs_dim + act_dim))
         self.register_buffer("in_std", torch.ones(obs_dim + act_dim))
         self.register_buffer("out_mean", torch.zeros(()))
@@ -135,7 +152,8 @@ class RewardNet(nn.Module):
         self.out_std.copy_(s[0])
 
     def forward(self, obs: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
-        x = (torch.cat([obs, act], -1) - self.in_mean) / self.in_std
+        x = torch.cat([obs, act], -1)
+        x = l2_normalise(x) if self.l2_inputs else (x - self.in_mean) / self.in_std
         return self.net(x.unsqueeze(0))[0, :, 0] * self.out_std + self.out_mean
 
 
@@ -155,6 +173,9 @@ class ModelFitter:
     `precision="bf16"`: the ensemble's matrix products run in bf16 on a shadow copy of its
     weights (real/models/precision.py); master weights, Adam state, losses, targets and the
     normalisers stay fp32. The 1x64 reward net stays fp32 (its products are too small to gain).
+
+    `shuffle="fit"` (the authors' order): each member's (and the reward net's) permutation is
+    drawn once per fit and reused by every epoch, instead of redrawn every epoch.
     """
 
     def __init__(
@@ -167,8 +188,11 @@ class ModelFitter:
         generator: torch.Generator,
         precision: Precision = "fp32",
         bootstrap: bool = False,
+        shuffle: Literal["epoch", "fit"] = "epoch",
     ) -> None:
         self.ensemble, self.reward = ensemble, reward
+        self.shuffle = shuffle
+        self.last_perm: torch.Tensor | None = None  # (E+1, N) order of the last fit's last epoch
         self.shadow = Bf16Shadow(ensemble.net) if precision == "bf16" else None
         self.bootstrap = bootstrap
         self.last_bootstrap: torch.Tensor | None = None  # (E, N) indices of the last fit
@@ -212,10 +236,14 @@ class ModelFitter:
         shadow = self.shadow
         if shadow is not None:
             shadow.refresh()  # the masters may have been loaded or changed since the last fit
+        perm = torch.empty(0)
         for epoch in range(self.epochs):
-            perm = torch.argsort(torch.rand(e + 1, n, generator=self.gen), dim=1).to(self.device)
-            if boot is not None:  # member m: a permutation of its resample boot[m]
-                perm = torch.cat([torch.gather(boot, 1, perm[:e]), perm[e:]])
+            if epoch == 0 or self.shuffle == "epoch":
+                perm = torch.argsort(torch.rand(e + 1, n, generator=self.gen), dim=1)
+                perm = perm.to(self.device)
+                if boot is not None:  # member m: a permutation of its resample boot[m]
+                    perm = torch.cat([torch.gather(boot, 1, perm[:e]), perm[e:]])
+            self.last_perm = perm
             acc_m = torch.zeros((), device=self.device)
             acc_r = torch.zeros((), device=self.device)
             for i in range(n_batches):

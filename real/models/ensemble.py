@@ -7,6 +7,22 @@ from collections.abc import Sequence
 
 import torch
 from torch import nn
+from torch.nn import functional as F
+
+
+def l2_normalise(x: torch.Tensor) -> torch.Tensor:
+    """x / ||x|| over the last dim (torch's `normalize`, as the authors' nets): (..., d).
+
+    The authors' quirk (docs/REPRODUCTION.md, `l2_inputs`): a state and any multiple of it look
+    the same to the net."""
+    return F.normalize(x, dim=-1)
+
+
+class L2Normalise(nn.Module):
+    """`l2_normalise` as a parameter-free layer (the first of an `l2_inputs` net)."""
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return l2_normalise(x)
 
 
 class EnsembleLinear(nn.Module):
@@ -70,6 +86,9 @@ class EnsembleMLP(nn.Module):
             if isinstance(layer, EnsembleLinear):
                 h = torch.baddbmm(params[i + 1], h, params[i])
                 i += 2
+            elif isinstance(layer, nn.PReLU):  # its slope is a parameter too
+                h = F.prelu(h, params[i])
+                i += 1
             else:
                 h = layer(h)
         return h

@@ -66,8 +66,11 @@ class GaussianEnsemble(DeterministicEnsemble):
         hidden: Sequence[int],
         generator: torch.Generator,
         residual: bool = True,
+        l2_inputs: bool = False,
     ) -> None:
-        super().__init__(n_members, obs_dim, act_dim, hidden, generator, residual=residual)
+        super().__init__(
+            n_members, obs_dim, act_dim, hidden, generator, residual=residual, l2_inputs=l2_inputs
+        )
         self.register_buffer("max_logvar", torch.full((obs_dim,), LOGVAR_MAX))
         self.register_buffer("min_logvar", torch.full((obs_dim,), LOGVAR_MIN))
 

@@ -12,6 +12,12 @@ steps per iteration). Critic targets are standardised by a running mean/std of t
 seen so far, so one lr serves CartPole's returns (~100) and Pendulum's (~ -1000).
 
 Sampling takes an explicit torch.Generator, so a run is reproducible from its seed.
+
+Switches for the authors' quirks (real/config.py, docs/REPRODUCTION.md): `l2_input` (x / ||x||
+before the first layer of both nets), `tanh_out` (the policy output through tanh), PReLU
+activations (`policy_act`, `critic_act`), a separate `critic_lr`, an `entropy_coef` bonus and
+`cut_bootstrap="last_value"` (a cut rollout bootstrapped with the undiscounted V of its last
+state instead of gamma * V(s')).
 """
 
 from __future__ import annotations
@@ -23,6 +29,8 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
+from real.models.ensemble import L2Normalise
+
 
 def mlp(
     in_dim: int,
@@ -31,14 +39,19 @@ def mlp(
     generator: torch.Generator,
     act: type[nn.Module] = nn.Tanh,
     out_scale: float = 1.0,
+    *,
+    l2_input: bool = False,
+    out_act: type[nn.Module] | None = None,
 ) -> nn.Sequential:
     """nn.Linear stack with `act` between layers, initialised from `generator`.
 
     Same scheme as nn.Linear's default (uniform +-1/sqrt(fan_in)); `out_scale` shrinks the last
-    layer (small policy logits/means start the policy near uniform / zero-mean).
+    layer (small policy logits/means start the policy near uniform / zero-mean). `l2_input`
+    puts an `L2Normalise` first; `out_act` (e.g. nn.Tanh) follows the last layer. Neither has
+    parameters or draws from `generator`, so the weights are the same with or without them.
     """
     widths = [in_dim, *hidden, out_dim]
-    layers: list[nn.Module] = []
+    layers: list[nn.Module] = [L2Normalise()] if l2_input else []
     for i, (a, b) in enumerate(zip(widths[:-1], widths[1:], strict=True)):
         lin = nn.Linear(a, b)
         bound = 1.0 / math.sqrt(a)
@@ -49,6 +62,8 @@ def mlp(
         layers.append(lin)
         if i < len(widths) - 2:
             layers.append(act())
+    if out_act is not None:
+        layers.append(out_act())
     return nn.Sequential(*layers)
 
 
@@ -56,7 +71,8 @@ class Policy(nn.Module):
     """obs (B, obs_dim) -> categorical over `n_actions`, or Gaussian over `act_dim` dims.
 
     `sample` -> (action, log_prob): action (B,) long (discrete) or (B, act_dim) float;
-    log_prob (B,). `log_prob_entropy(obs, action)` -> ((B,), (B,)).
+    log_prob (B,). `log_prob_entropy(obs, action)` -> ((B,), (B,)). `tanh_out` bounds the
+    logits / mean to [-1, 1]; `l2_input` and `act` as in `mlp`.
     """
 
     def __init__(
@@ -67,11 +83,24 @@ class Policy(nn.Module):
         hidden: Sequence[int],
         var: float,
         generator: torch.Generator,
+        *,
+        l2_input: bool = False,
+        tanh_out: bool = False,
+        act: type[nn.Module] = nn.Tanh,
     ) -> None:
         super().__init__()
         self.discrete = n_actions is not None
         out = n_actions if n_actions is not None else act_dim
-        self.net = mlp(obs_dim, hidden, out, generator, out_scale=0.01)
+        self.net = mlp(
+            obs_dim,
+            hidden,
+            out,
+            generator,
+            act,
+            out_scale=0.01,
+            l2_input=l2_input,
+            out_act=nn.Tanh if tanh_out else None,
+        )
         self.std = math.sqrt(var)
         self.log_std = math.log(self.std)
 
@@ -85,7 +114,7 @@ class Policy(nn.Module):
     def sample(
         self, obs: torch.Tensor, generator: torch.Generator
     ) -> tuple[torch.Tensor, torch.Tensor]:
-        out = self.net(obs)
+        out = self(obs)
         if self.discrete:
             logp_all = torch.log_softmax(out, -1)
             u = torch.rand(out.shape, generator=generator).to(out.device)
@@ -98,7 +127,7 @@ class Policy(nn.Module):
     def log_prob_entropy(
         self, obs: torch.Tensor, action: torch.Tensor
     ) -> tuple[torch.Tensor, torch.Tensor]:
-        out = self.net(obs)
+        out = self(obs)
         if self.discrete:
             logp_all = torch.log_softmax(out, -1)
             logp = logp_all.gather(-1, action.long().unsqueeze(-1)).squeeze(-1)
@@ -163,15 +192,21 @@ def gae(
     truncated: torch.Tensor,
     gamma: float,
     lam: float,
+    cut_value: torch.Tensor | None = None,
 ) -> torch.Tensor:
     """Generalised advantage estimates, time-major: all (T, B) -> (T, B).
 
     delta_t = r_t + gamma * V(s'_t) * (1 - terminated_t) - V(s_t); the recursion is cut where an
     imagined rollout ended (terminated or truncated), since the next row starts a new rollout.
+    `cut_value` (T, B), if given, replaces gamma * V(s'_t) at the truncated steps (the authors'
+    undiscounted V of the last state acted from: `cut_value = value`).
     """
     not_term = (~terminated).to(reward.dtype)
     cont = (~(terminated | truncated)).to(reward.dtype) * (gamma * lam)
-    delta = reward + gamma * next_value * not_term - value
+    boot = gamma * next_value * not_term
+    if cut_value is not None:
+        boot = torch.where(truncated, cut_value, boot)
+    delta = reward + boot - value
     adv = torch.empty_like(delta)
     last = torch.zeros_like(delta[0])
     for t in range(delta.shape[0] - 1, -1, -1):
@@ -204,10 +239,37 @@ class PPO:
         lam: float,
         generator: torch.Generator,
         device: torch.device | str = "cpu",
+        l2_input: bool = False,
+        tanh_out: bool = False,
+        policy_act: type[nn.Module] = nn.Tanh,
+        critic_act: type[nn.Module] = nn.Tanh,
+        critic_lr: float | None = None,
+        entropy_coef: float = 0.0,
+        cut_bootstrap: str = "next_value",
     ) -> None:
-        self.policy = Policy(obs_dim, n_actions, act_dim, policy_hidden, var, generator).to(device)
-        self.critic = mlp(obs_dim, critic_hidden, 1, generator).to(device)
-        self.opt = torch.optim.Adam([*self.policy.parameters(), *self.critic.parameters()], lr=lr)
+        self.policy = Policy(
+            obs_dim,
+            n_actions,
+            act_dim,
+            policy_hidden,
+            var,
+            generator,
+            l2_input=l2_input,
+            tanh_out=tanh_out,
+            act=policy_act,
+        ).to(device)
+        self.critic = mlp(obs_dim, critic_hidden, 1, generator, critic_act, l2_input=l2_input).to(
+            device
+        )
+        if critic_lr is None:  # one rate: one parameter group, as before the switch existed
+            groups: list = [*self.policy.parameters(), *self.critic.parameters()]
+        else:
+            groups = [
+                {"params": list(self.policy.parameters()), "lr": lr},
+                {"params": list(self.critic.parameters()), "lr": critic_lr},
+            ]
+        self.opt = torch.optim.Adam(groups, lr=lr)
+        self.entropy_coef, self.cut_bootstrap = entropy_coef, cut_bootstrap
         self.clip, self.epochs, self.minibatch = clip, epochs, minibatch
         self.gamma, self.lam, self.gen, self.device = gamma, lam, generator, device
         self.ret_stat = RunningStat()
@@ -230,7 +292,8 @@ class PPO:
         """GAE advantages and lambda-returns of a batch, both (T, B), under the current critic."""
         v = self.value(b.obs)
         nv = self.value(b.next_obs)
-        adv = gae(b.reward, v, nv, b.terminated, b.truncated, self.gamma, self.lam)
+        cut = v if self.cut_bootstrap == "last_value" else None
+        adv = gae(b.reward, v, nv, b.terminated, b.truncated, self.gamma, self.lam, cut)
         return adv, adv + v
 
     def update(
@@ -264,8 +327,11 @@ class PPO:
                 a = adv[idx]
                 pl = -torch.min(ratio * a, ratio.clamp(1 - self.clip, 1 + self.clip) * a).mean()
                 vl = (self._v_norm(obs[idx]) - ret_n[idx]).pow(2).mean()
+                loss = pl + 0.5 * vl
+                if self.entropy_coef:  # the authors' bonus (released code: 0.01)
+                    loss = loss - self.entropy_coef * ent.mean()
                 self.opt.zero_grad(set_to_none=True)
-                (pl + 0.5 * vl).backward()
+                loss.backward()
                 self.opt.step()
                 if last:
                     sums += torch.stack([pl.detach(), vl.detach(), ent.mean().detach()])
