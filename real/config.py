@@ -6,6 +6,7 @@ the tool can point at the key in experiments.toml that holds the bad value.
 
 from __future__ import annotations
 
+import functools
 import math
 import typing
 from dataclasses import dataclass, fields
@@ -96,9 +97,15 @@ _FROZENLAKE_CHOICES = (
 )
 
 
+@functools.cache
+def _hints(cls: type) -> dict[str, object]:
+    # get_type_hints re-evaluates every annotation; a grid file builds thousands of configs.
+    return typing.get_type_hints(cls)
+
+
 def _check_choice(cfg: object, name: str) -> None:
     """A Literal-typed field must hold one of its options (the dataclass does not check)."""
-    hint = typing.get_type_hints(type(cfg))[name]
+    hint = _hints(type(cfg))[name]
     options = typing.get_args(hint)
     value = getattr(cfg, name)
     if value not in options:
