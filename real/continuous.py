@@ -2,7 +2,8 @@
 
 Each iteration i = 1..cfg.iterations:
   collect   samples_per_iter real transitions with the current stochastic policy (FIFO buffer);
-  model_fit refit the deterministic ensemble and the reward net on the whole buffer;
+  model_fit refit the deterministic ensemble and the reward net on the whole buffer (or, with
+            model_fit_rows = "oldest", its oldest samples_per_iter rows);
   imagine   imagined_steps model transitions, members chosen by the adversary ("real") or the
             ensemble mean ("mean");
   ppo       PPO update of the main player on the imagined batch;
