@@ -412,3 +412,14 @@ def test_a_tiny_run_with_every_switch_at_the_authors_value(env: str) -> None:
     run_continuous(cfg, sink, Rngs.from_seed(0))
     assert len(sink.curve("eval/return")) == 2
     assert all(torch.isfinite(torch.tensor(sink.curve("model/loss"))))
+
+
+def test_robustness_loads_a_policy_built_with_the_switches() -> None:
+    from real.robustness import load_policy
+
+    cfg = ContinuousConfig(l2_inputs=True, policy_tanh=True, prelu=("policy",), **SMALL)
+    _, _, ppo, _ = build_agent(cfg, _gen())
+    policy = load_policy({"policy": ppo.policy.state_dict()}, cfg)
+    obs = torch.randn(8, 4, generator=_gen(1))
+    with torch.no_grad():
+        assert torch.equal(policy(obs), ppo.policy(obs))
