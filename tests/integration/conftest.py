@@ -14,6 +14,7 @@ from __future__ import annotations
 import contextlib
 import glob
 import os
+import secrets
 import shutil
 import signal
 import socket
@@ -242,7 +243,12 @@ def ray_env() -> Iterator[dict[str, str]]:
     tmp = tempfile.mkdtemp(prefix="rayit-", dir="/tmp")  # short: Ray's socket paths must fit
     port = free_port()
     log = Path(tmp) / "head.log"
-    env = dict(os.environ, RAY_USAGE_STATS_ENABLED="0")
+    # Ray >= 2.61 turns token authentication on for local clusters and refuses to start
+    # without a token: one per session, handed to the head and every client by path.
+    token = Path(tmp) / "auth_token"
+    token.write_text(secrets.token_hex(32))
+    token.chmod(0o600)
+    env = dict(os.environ, RAY_USAGE_STATS_ENABLED="0", RAY_AUTH_TOKEN_PATH=str(token))
     with stage("ray head start"):
         proc = start(
             [
