@@ -18,8 +18,11 @@ $(BIN)/realctl: pyproject.toml
 	$(BIN)/pip install -q -e '.[dev]'
 	@touch $@
 
+# Test files spread over TEST_JOBS processes (pytest-xdist), each file whole on one process so
+# its module fixtures (the smoke stores) are built once; every process runs torch on one thread.
+TEST_JOBS ?= 2
 test: install
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n $(TEST_JOBS) --dist loadfile
 
 lint: install
 	$(BIN)/ruff check .

@@ -47,8 +47,12 @@ def main() -> None:
         rnet = RewardNet(o, a, (64,), g)
         fitter = ModelFitter(ens, rnet, 5e-3, args.epochs, b, g, precision=prec)
         bare = naive.bare_fit_loop(e, o + a, (256, 256, 256), o, (64,), b, 5e-3, g, prec)
+        prods = naive.products_only_loop(e, o + a, (256, 256, 256), o, b, g, prec)
         fns[f"fit_{prec}"] = lambda f=fitter: f.fit(obs, act, nxt, rew)
         fns[f"bare_{prec}"] = lambda bare=bare: bare(steps)
+        fns[f"products_{prec}"] = lambda prods=prods: prods(steps)
+    adam = naive.optimiser_only_loop(e, o + a, (256, 256, 256), o, (64,), 5e-3, g)
+    fns["adam"] = lambda: adam(steps)
     for fn in fns.values():
         fn()  # warm-up (Adam state, allocator, oneDNN primitives)
     times: dict[str, list[float]] = {k: [] for k in fns}
@@ -73,6 +77,17 @@ def main() -> None:
         f"bf16 fit speed-up over fp32 fit: {med['fit_fp32'] / med['fit_bf16']:.2f}x; "
         f"bf16 bound over fp32 bound: {med['bare_fp32'] / med['bare_bf16']:.2f}x"
     )
+    # Amdahl: bf16 speeds up the ensemble's products only. What is left of a bare step once they
+    # are taken out (activations, bias sums, casts, autograd dispatch, Adam) bounds the speed-up.
+    per = {k: v * 1e3 / steps for k, v in med.items()}  # ms per step
+    for prec in ("fp32", "bf16"):
+        step, prods = per[f"bare_{prec}"], per[f"products_{prec}"]
+        print(
+            f"{prec} bare step {step:.2f} ms = products {prods:.2f}"
+            f" + the rest {step - prods:.2f} (of it fused Adam {per['adam']:.2f})"
+        )
+    rest16 = per["bare_bf16"] - per["products_bf16"]
+    print(f"bf16 bound with free products: at most {per['bare_fp32'] / rest16:.2f}x the fp32 bound")
 
 
 if __name__ == "__main__":

@@ -76,6 +76,66 @@ def bare_fit_loop(
     return run
 
 
+def products_only_loop(
+    n_members: int,
+    d_in: int,
+    hidden: tuple[int, ...],
+    d_out: int,
+    batch: int,
+    generator: torch.Generator,
+    precision: str = "fp32",
+):
+    """Only the ensemble's matrix products of one training step, no autograd: per layer the
+    forward `baddbmm`, the input gradient (every layer but the first) and the weight gradient,
+    in the layouts autograd uses (x @ W, g @ W^T, x^T @ g). What bf16 can speed up; the rest of a
+    step (activations, bias sums, casts, autograd dispatch, Adam) it cannot. Returns run(n)."""
+    dt = torch.bfloat16 if precision == "bf16" else torch.float32
+    widths = [d_in, *hidden, d_out]
+    pairs = list(zip(widths[:-1], widths[1:], strict=True))
+    ws = [torch.randn(n_members, a, b, generator=generator).to(dt) for a, b in pairs]
+    bs = [torch.randn(n_members, 1, b, generator=generator).to(dt) for b in widths[1:]]
+    xs = [torch.randn(n_members, batch, a, generator=generator).to(dt) for a in widths[:-1]]
+    gs = [torch.randn(n_members, batch, b, generator=generator).to(dt) for b in widths[1:]]
+
+    def run(n_steps: int) -> None:
+        for _ in range(n_steps):
+            for i, (w, b, x, g) in enumerate(zip(ws, bs, xs, gs, strict=True)):
+                torch.baddbmm(b, x, w)
+                if i > 0:
+                    torch.bmm(g, w.transpose(1, 2))
+                torch.bmm(x.transpose(1, 2), g)
+
+    return run
+
+
+def optimiser_only_loop(
+    n_members: int,
+    d_in: int,
+    hidden: tuple[int, ...],
+    d_out: int,
+    reward_hidden: tuple[int, ...],
+    lr: float,
+    generator: torch.Generator,
+):
+    """Only fused Adam's steps on the fp32 masters of the ensemble and the reward net (fixed
+    gradients): the same in both precisions, since masters and optimiser state stay fp32."""
+    m = EnsembleMLP(n_members, d_in, hidden, d_out, generator)
+    r = EnsembleMLP(1, d_in, reward_hidden, 1, generator)
+    params = [*m.parameters(), *r.parameters()]
+    for p in params:
+        p.grad = torch.randn(p.shape, generator=generator) * 1e-3
+    try:
+        opt = torch.optim.Adam(params, lr=lr, fused=True)
+    except (RuntimeError, TypeError):  # pragma: no cover
+        opt = torch.optim.Adam(params, lr=lr, foreach=True)
+
+    def run(n_steps: int) -> None:
+        for _ in range(n_steps):
+            opt.step()
+
+    return run
+
+
 def categorical_step_loop(model: CategoricalEnsemble, generator: torch.Generator):
     """The FrozenLake fit's own arithmetic: the hand-written forward/backward/Adam step on fixed,
     preallocated batch counts (no shuffling, no counting). Returns run(n_steps)."""

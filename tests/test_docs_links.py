@@ -48,3 +48,24 @@ def test_relative_links_point_at_tracked_files(doc: Path) -> None:
         elif not path.exists():
             broken.append(target)
     assert not broken, f"{doc.relative_to(ROOT)}: links to untracked or missing files: {broken}"
+
+
+MACHINE_PATH = re.compile(rb"sqlite:////|/root/|/home/[a-z]|/tmp/[A-Za-z0-9_]")
+
+
+def test_committed_docs_and_figures_name_no_machine_path():
+    """Reports, sidecars and figures are shared: a store is named as `shown_uri` names it
+    (relative or under ~), never by this machine's absolute path (also inside PNG/PDF metadata)."""
+    tracked = _tracked()
+    files = (
+        [ROOT / f for f in tracked if f.startswith("docs/")]
+        if tracked is not None
+        else [p for p in (ROOT / "docs").rglob("*") if p.is_file()]
+    )
+    files += [ROOT / "README.md", ROOT / "bench" / "README.md"]
+    bad = [
+        str(p.relative_to(ROOT))
+        for p in files
+        if p.exists() and MACHINE_PATH.search(p.read_bytes())
+    ]
+    assert not bad, f"machine paths in: {bad}"
