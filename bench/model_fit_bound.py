@@ -33,7 +33,7 @@ def main() -> None:
     ap.add_argument("--batch", type=int, default=200)
     args = ap.parse_args()
     torch.set_num_threads(1)
-    torch.set_flush_denormal(True)  # as the workers run (realctl/worker.py)
+    torch.set_flush_denormal(True)  # as the workers run (realctl/execution/worker.py)
     g = torch.Generator().manual_seed(0)
     e, o, a, b, n = 3, 4, 1, args.batch, args.n
     steps_per_epoch = -(-n // b)

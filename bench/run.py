@@ -104,13 +104,14 @@ def run_worker(
 ) -> dict[str, Any]:
     """Run one cell as the runner starts it: forked from a fork server that has preloaded
     this env's modules (`method="forkserver"`, the runner's default on Linux; the server's own
-    start is timed apart, it is paid once per `realctl run`) or `python -m realctl.worker`.
+    start is timed apart, it is paid once per `realctl run`) or
+    `python -m realctl.execution.worker`.
 
     Returns wall time, progress-line times, the child's peak resident memory (wait4's
     ru_maxrss), CPU time, and the MLflow client + run id to read its metrics back.
     """
     from realctl import store
-    from realctl.forkserver import ForkServer
+    from realctl.execution.forkserver import ForkServer
 
     uri = f"sqlite:///{tmp}/mlflow.db"
     c = store.open_store(uri)
@@ -140,7 +141,7 @@ def run_worker(
         t0 = time.perf_counter()
         with open(err_path, "wb") as err:
             proc = subprocess.Popen(
-                [*(argv or [sys.executable, "-m", "realctl.worker"]), str(spec_path)],
+                [*(argv or [sys.executable, "-m", "realctl.execution.worker"]), str(spec_path)],
                 stdin=subprocess.DEVNULL,
                 stdout=subprocess.PIPE,
                 stderr=err,
@@ -308,7 +309,7 @@ def bench_continuous(env: str, tiny: bool, worker_tmp: Path | None) -> dict[str,
         dst = Path(tempfile.mkdtemp(dir=worker_tmp))
         state_bytes = Path(c.download_artifacts(run_id, "policy.pt", str(dst))).read_bytes()
         ret = {m.step: m.value for m in c.get_metric_history(run_id, "eval/return")}
-        source = "python -m realctl.worker (MLflow time/* metrics)"
+        source = "python -m realctl.execution.worker (MLflow time/* metrics)"
     else:
         sink = MemorySink()
         run_continuous(run_cfg, sink, Rngs.from_seed(0))
@@ -956,11 +957,12 @@ def markdown(results: dict[str, Any]) -> str:
             "",
             "Start-up est. = first progress line minus the first iteration's own "
             "work (FrozenLake: the median iteration; others: iteration 1's time/* sum). "
-            "forkserver: forked from `realctl.forkserver` (the runner's default on Linux), whose "
-            "own start (imports and warm-up, once per `realctl run`) is not in the row: "
+            "forkserver: forked from `realctl.execution.forkserver` (the runner's default on "
+            "Linux), whose own start (imports and warm-up, once per `realctl run`) is not in "
+            "the row: "
             + (", ".join(preloads) or "n/a")
-            + ". spawn: a fresh `python -m realctl.worker`. A forked worker's peak RSS counts the "
-            "server's pages it shares.",
+            + ". spawn: a fresh `python -m realctl.execution.worker`. A forked worker's peak RSS "
+            "counts the server's pages it shares.",
         ]
     su = results.get("startup")
     if su:
@@ -1043,7 +1045,7 @@ def _clean(obj: Any) -> Any:
 
 def bench(envs: list[str], tiny: bool, worker: bool, out_dir: Path) -> dict[str, Any]:
     torch.set_num_threads(1)
-    torch.set_flush_denormal(True)  # as every worker runs (realctl/worker.py)
+    torch.set_flush_denormal(True)  # as every worker runs (realctl/execution/worker.py)
     t0 = time.perf_counter()
     results: dict[str, Any] = {
         "meta": {

@@ -9,8 +9,15 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from realctl import schema, store
+from realctl.execution.runner import (
+    CellState,
+    LocalRunner,
+    RunOptions,
+    Summary,
+    cell_states,
+    repair_stale,
+)
 from realctl.grid import Cell, Experiments
-from realctl.runner import CellState, LocalRunner, RunOptions, Summary, cell_states, repair_stale
 
 
 def code_version() -> str:
@@ -111,7 +118,7 @@ def run_grid(
         opts.command = shlex.join(["realctl", *sys.argv[1:]])
     runner_cls = LocalRunner
     if opts.backend == "ray":
-        from realctl.ray_runner import RayRunner
+        from realctl.execution.ray_runner import RayRunner
 
         runner_cls = RayRunner
     summary = runner_cls(c, exp_id, opts, events).run(todo) if todo else Summary()

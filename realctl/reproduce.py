@@ -637,10 +637,10 @@ def reproduce(
     listed and give code 1 after the report is written.
     """
     from realctl.api import code_version, run_grid
-    from realctl.runner import RunOptions
+    from realctl.execution.runner import RunOptions
 
     if make_display is None:
-        from realctl.progress import make_display
+        from realctl.execution.progress import make_display
     version = code_version()
     p = plan(exps, profile, grids, tracking_uri, jobs)
     echo(format_plan(p))

@@ -175,7 +175,7 @@ def robustness_pass(
 
     Raises GridError for a bad sweep, StoreError if the store cannot be opened.
     """
-    from realctl.runner import cell_states
+    from realctl.execution.runner import cell_states
 
     rcfg = exps.robustness(grid, profile)
     key = sweep_key(rcfg)

@@ -61,9 +61,12 @@ def run(
 ) -> None:
     """Run a grid (env x eps x seed, plus baselines); finished cells are skipped."""
     from realctl.api import cuda_problem, grid_status, run_grid
-    from realctl.progress import make_display
-    from realctl.ray_runner import RayBackendError, check_ray_options  # ray itself: lazily
-    from realctl.runner import START_METHODS, RunOptions, default_start_method
+    from realctl.execution.progress import make_display
+    from realctl.execution.ray_runner import (  # ray itself: lazily
+        RayBackendError,
+        check_ray_options,
+    )
+    from realctl.execution.runner import START_METHODS, RunOptions, default_start_method
     from realctl.store import StoreError
 
     profile = profile or DEFAULT_PROFILE

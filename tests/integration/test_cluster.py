@@ -110,7 +110,7 @@ def exported(uri: str, grid: str, profile: str, out: Path) -> list[tuple]:
 
 
 def test_ray_smoke_grid_matches_local_backend(mlflow_server, ray_env, local_smoke, tmp_path):
-    from realctl.ray_runner import TAG_RAY_NODE
+    from realctl.execution.ray_runner import TAG_RAY_NODE
 
     grid, profile = SMOKE
     with stage(f"{grid}/{profile} grid, ray backend"):
@@ -172,7 +172,7 @@ def test_ray_smoke_grid_matches_local_backend(mlflow_server, ray_env, local_smok
 
 
 def test_ray_worker_killed_mid_grid_is_retried(mlflow_server, ray_env, tmp_path):
-    from realctl.ray_runner import TAG_RAY_WORKER_PID
+    from realctl.execution.ray_runner import TAG_RAY_WORKER_PID
 
     grid = "killgrid"
     cfg = probe_config(tmp_path, grid, seeds="0-1", iterations=24, seconds=0.25)

@@ -1,13 +1,14 @@
-"""One cell in its own process: `python -m realctl.worker SPEC.json`, or forked.
+"""One cell in its own process: `python -m realctl.execution.worker SPEC.json`, or forked.
 
 The runner creates the MLflow run and starts the cell; the worker only trains and logs into that
 run. Progress goes to stdout as ``@progress <i> <n>`` lines. The runner, not the worker, decides
 the run's final status, after checking the stored points.
 
 Two ways in, one body (`run_worker`): by default on Linux the runner forks each cell from
-`realctl.forkserver`, which imported torch, mlflow and numba once (a fresh interpreter spends
-~4 s on that before a FrozenLake cell's ~6 s of work); `--start-method spawn` execs this module
-per cell. Either way, what a cell stores depends only on its spec (tests check both agree).
+`realctl.execution.forkserver`, which imported torch, mlflow and numba once (a fresh
+interpreter spends ~4 s on that before a FrozenLake cell's ~6 s of work); `--start-method
+spawn` execs this module per cell. Either way, what a cell stores depends only on its spec
+(tests check both agree).
 
 Start-up and exit costs cut here without changing what is stored:
 
@@ -117,7 +118,7 @@ def run_spec(spec: dict[str, Any]) -> None:
 
 
 def run_worker(spec: dict[str, Any]) -> int:
-    """Run one cell in this process (exec'd by the runner, or forked by `realctl.forkserver`)."""
+    """Run one cell in this process (exec'd by the runner, or forked by the fork server)."""
     parent = int(spec.get("parent_pid", os.getppid()))
     _die_with_parent(parent)
     _watch_parent(parent)

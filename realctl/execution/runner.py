@@ -30,7 +30,7 @@ from pathlib import Path
 from typing import Any, Protocol
 
 from realctl import schema, store
-from realctl.cellrun import (
+from realctl.execution.cellrun import (
     KILL_GRACE_S,
     STDERR_TAIL_LINES,
     WORKER_ENV,
@@ -38,9 +38,9 @@ from realctl.cellrun import (
     settle,
     worker_spec,
 )
-from realctl.forkserver import ForkedProcess, ForkServer, ForkServerError
+from realctl.execution.forkserver import ForkedProcess, ForkServer, ForkServerError
+from realctl.execution.worker import PROGRESS_PREFIX
 from realctl.grid import Cell
-from realctl.worker import PROGRESS_PREFIX
 
 STALE_HEARTBEAT_S = 600.0  # for runs of other hosts, where no local lock can tell
 
@@ -378,12 +378,12 @@ class LocalRunner:
         return self._server
 
     def _spawn(self, spec: dict[str, Any], stderr_path: Path) -> subprocess.Popen:
-        """A fresh `python -m realctl.worker SPEC.json` (spec written beside its stderr)."""
+        """A fresh `python -m realctl.execution.worker SPEC.json` (spec beside its stderr)."""
         spec_path = stderr_path.with_suffix(".json")
         spec_path.write_text(json.dumps(spec))
         with open(stderr_path, "wb") as err:
             return subprocess.Popen(
-                [sys.executable, "-m", "realctl.worker", str(spec_path)],
+                [sys.executable, "-m", "realctl.execution.worker", str(spec_path)],
                 stdin=subprocess.DEVNULL,
                 stdout=subprocess.PIPE,
                 stderr=err,

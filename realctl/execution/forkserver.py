@@ -1,6 +1,6 @@
 """A fork server: import torch, mlflow and numba once, then fork one isolated worker per cell.
 
-Why: a fresh `python -m realctl.worker` spends ~4 s importing (torch 1.3 s, mlflow 1.3 s,
+Why: a fresh `python -m realctl.execution.worker` spends ~4 s importing (torch 1.3 s, mlflow 1.3 s,
 mlflow's sqlalchemy store 1 s, numba cache loads 0.4 s; bench/run.py measures it) before a
 FrozenLake cell's ~6 s of work, so half of a FrozenLake grid was start-up. The server pays that
 once per `realctl run`; each cell is then a `fork()` of it (tens of milliseconds).
@@ -64,8 +64,8 @@ def preload(envs: Iterable[str]) -> None:
     import mlflow.store.tracking.sqlalchemy_store  # noqa: F401  (1 s of the store's first open)
     from mlflow.tracking import MlflowClient  # noqa: F401
 
+    import realctl.execution.worker  # noqa: F401
     import realctl.store  # noqa: F401
-    import realctl.worker  # noqa: F401
 
     if "probe" in envs:
         import realctl.probe  # noqa: F401
@@ -124,7 +124,7 @@ def _child(sock: socket.socket, wake: tuple[int, int], msg: dict[str, Any], fds:
         os.dup2(err_fd, 2)
         for fd in (devnull, out_fd, err_fd):
             os.close(fd)
-        from realctl.worker import run_worker
+        from realctl.execution.worker import run_worker
 
         spec = dict(msg["spec"], parent_pid=os.getppid())
         code = run_worker(spec)
@@ -141,7 +141,7 @@ def _child(sock: socket.socket, wake: tuple[int, int], msg: dict[str, Any], fds:
 
 
 def serve(sock_fd: int, parent_pid: int, envs: list[str]) -> None:
-    from realctl.worker import _die_with_parent
+    from realctl.execution.worker import _die_with_parent
 
     _die_with_parent(parent_pid)  # the runner's death ends the server, and so every cell
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the runner handles Ctrl-C
@@ -230,7 +230,7 @@ class ForkedProcess:
 
 
 class ForkServer:
-    """Starts `python -m realctl.forkserver` and forks cells from it (`spawn`)."""
+    """Starts `python -m realctl.execution.forkserver` and forks cells from it (`spawn`)."""
 
     def __init__(self, envs: Iterable[str], env: dict[str, str], log_path: Path) -> None:
         ours, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
@@ -246,7 +246,7 @@ class ForkServer:
                 [
                     sys.executable,
                     "-m",
-                    "realctl.forkserver",
+                    "realctl.execution.forkserver",
                     str(theirs.fileno()),
                     str(os.getpid()),
                     ",".join(sorted(set(envs))),
@@ -316,9 +316,10 @@ class ForkServer:
         return self._dead is None and self.proc.poll() is None
 
     def spawn(self, spec: dict[str, Any], stderr_path: Path) -> ForkedProcess:
-        """Fork a worker running `spec` (as `realctl.worker` would); stderr goes to the file."""
+        """Fork a worker running `spec` (as `realctl.execution.worker` would); stderr goes to
+        the file."""
         r, w = os.pipe()
-        proc = ForkedProcess(["realctl.forkserver", "spawn", str(spec.get("run_id", ""))])
+        proc = ForkedProcess(["realctl.execution.forkserver", "spawn", str(spec.get("run_id", ""))])
         try:
             with open(stderr_path, "wb") as err, self._lock:
                 if self._dead:

@@ -6,9 +6,9 @@ submits one task (num_cpus=1) per cell, finalises the run's status after checkin
 points, retries failed cells (--retries) and, on Ctrl-C / SIGTERM, cancels the tasks and marks
 their runs KILLED. Cell hashing, skip-finished and resume happen before, in `api.run_grid`.
 
-Inside the task the cell runs in a child process (`python -m realctl.worker`, spec passed as
-data), so a crash of the cell fails that cell only, with its exit code and stderr tail; a dead
-Ray worker or node fails the attempt with Ray's reason, and --retries runs it again.
+Inside the task the cell runs in a child process (`python -m realctl.execution.worker`, spec
+passed as data), so a crash of the cell fails that cell only, with its exit code and stderr
+tail; a dead Ray worker or node fails the attempt with Ray's reason, and --retries runs it again.
 
 Ray is an optional extra (`pip install 'realctl[ray]'`). Every node needs the same realctl
 installed, and the cluster must have been started from that environment (`ray start`).
@@ -25,9 +25,15 @@ import time
 from typing import Any
 
 from realctl import schema, store
-from realctl.cellrun import KILL_GRACE_S, create_cell_run, run_worker_process, settle, worker_spec
+from realctl.execution.cellrun import (
+    KILL_GRACE_S,
+    create_cell_run,
+    run_worker_process,
+    settle,
+    worker_spec,
+)
+from realctl.execution.runner import Events, Job, LocalRunner, RunOptions, Summary
 from realctl.grid import Cell
-from realctl.runner import Events, Job, LocalRunner, RunOptions, Summary
 
 TAG_RAY_NODE = "realctl.ray_node"  # host that ran the cell
 TAG_RAY_WORKER_PID = "realctl.ray_worker_pid"  # the Ray worker process running the task

@@ -10,7 +10,7 @@ from rich.live import Live
 from rich.table import Table
 from rich.text import Text
 
-from realctl.runner import Job
+from realctl.execution.runner import Job
 
 
 def _fmt(seconds: float) -> str:

@@ -8,9 +8,9 @@ import time
 
 from rich.console import Console
 
+from realctl.execution.progress import LiveDisplay
+from realctl.execution.runner import Job
 from realctl.grid import load
-from realctl.progress import LiveDisplay
-from realctl.runner import Job
 from tests.realctl.probe_grid import write_probe
 
 CSI = re.compile(r"\x1b\[([0-9;?]*)([A-Za-z])")

@@ -10,10 +10,10 @@ import pytest
 from mlflow.tracking import MlflowClient
 from typer.testing import CliRunner
 
-from realctl import runner as realctl_runner
 from realctl import schema, store
 from realctl.cli.main import app
-from realctl.forkserver import ForkServer, ForkServerError
+from realctl.execution import runner as realctl_runner
+from realctl.execution.forkserver import ForkServer, ForkServerError
 from tests.realctl.fake_store import histories
 from tests.realctl.probe_grid import realctl, runs, statuses, uri_for, wait_for, write_probe
 
@@ -44,7 +44,7 @@ def _cmdline(pid: int) -> str:
 
 
 def _fork_server_of(runner_pid: int) -> list[int]:
-    return [p for p in _children(runner_pid) if "realctl.forkserver" in _cmdline(p)]
+    return [p for p in _children(runner_pid) if "realctl.execution.forkserver" in _cmdline(p)]
 
 
 def _histories(uri: str) -> dict:

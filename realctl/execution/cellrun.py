@@ -4,7 +4,7 @@ Both runners call these (same tags, params, spec and final status rules), so a c
 any backend looks the same in MLflow and to `realctl status`:
 
 - `create_cell_run`: the driver creates the MLflow run with the cell's tags and params;
-- `worker_spec`: the data a worker needs (`python -m realctl.worker SPEC.json`);
+- `worker_spec`: the data a worker needs (`python -m realctl.execution.worker SPEC.json`);
 - `run_worker_process`: start that worker as a child process and wait for it (used inside a
   Ray task, so a crash of the cell is isolated from the task and reported with exit code and
   stderr tail);
@@ -95,7 +95,7 @@ def run_worker_process(
     timeout: float | None = None,
     on_start: Callable[[int], None] | None = None,
 ) -> dict[str, Any]:
-    """Run `python -m realctl.worker` on `spec` in a child process and wait for it.
+    """Run `python -m realctl.execution.worker` on `spec` in a child process and wait for it.
 
     Returns {"rc", "timed_out", "stderr_tail", "pid"}. The child gets its own process group and
     dies with this process (the worker's PR_SET_PDEATHSIG on `parent_pid`), so killing the
@@ -110,7 +110,7 @@ def run_worker_process(
         env = dict(os.environ, **WORKER_ENV, **(extra_env or {}))
         with open(err_path, "wb") as err:
             proc = subprocess.Popen(
-                [sys.executable, "-m", "realctl.worker", str(spec_path)],
+                [sys.executable, "-m", "realctl.execution.worker", str(spec_path)],
                 stdin=subprocess.DEVNULL,
                 stdout=subprocess.DEVNULL,  # progress is read from the run's heartbeat tags
                 stderr=err,

@@ -12,11 +12,11 @@ import pytest
 from typer.testing import CliRunner
 
 from realctl import schema, store
-from realctl.cellrun import create_cell_run, run_worker_process, settle, worker_spec
 from realctl.cli.main import app
+from realctl.execution.cellrun import create_cell_run, run_worker_process, settle, worker_spec
+from realctl.execution.ray_runner import RAY_MISSING, check_ray_options
+from realctl.execution.runner import RunOptions
 from realctl.grid import load
-from realctl.ray_runner import RAY_MISSING, check_ray_options
-from realctl.runner import RunOptions
 from tests.realctl.probe_grid import uri_for, write_probe
 
 cli = CliRunner()
@@ -113,7 +113,7 @@ def test_task_body_timeout_and_lost_task(tmp_path):
 
 
 def test_unreachable_cluster_is_reported_at_once(monkeypatch):
-    from realctl.ray_runner import _unreachable
+    from realctl.execution.ray_runner import _unreachable
 
     monkeypatch.delenv("RAY_ADDRESS", raising=False)
     assert "cannot reach the Ray cluster at 127.0.0.1:1" in _unreachable("127.0.0.1:1")
