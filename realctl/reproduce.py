@@ -29,11 +29,11 @@ from realctl.report import collect as col
 from realctl.report import figures, markdown, provenance
 from realctl.report import robustness as robust_md
 from realctl.report import summary as summary_mod
+from realctl.report.output import save_figure
 from realctl.report.plots import curve_label
 from realctl.report.snapshot import build_fig3
+from realctl.report.tables import THESIS_GRIDS, GridData, gather, write_grids_table
 
-THESIS_GRIDS = ("frozenlake", "cartpole", "pendulum")
-IMAGE_FORMATS = ("png", "pdf")
 FIG3_SAMPLES = 900  # thesis Fig. 3: after 900 samples
 FIG3_EPS = 0.0
 
@@ -189,68 +189,7 @@ def format_plan(p: Plan) -> str:
     return "\n".join(lines)
 
 
-# ---------------------------------------------------------------------------------- files
-
-
-def save_figure(
-    result: figures.FigureResult,
-    out: Path,
-    name: str,
-    prov: provenance.Provenance,
-    formats: Sequence[str] = IMAGE_FORMATS,
-) -> list[Path]:
-    """Write ``<name>.<fmt>`` per format (provenance in the image metadata), ``<name>.csv``
-    (the plotted numbers, columns unchanged) and ``<name>.provenance.json``. Returns the paths."""
-    out.mkdir(parents=True, exist_ok=True)
-    paths = []
-    for fmt in formats:
-        image = out / f"{name}.{fmt}"
-        result.figure.savefig(image, format=fmt, dpi=150, metadata=prov.metadata(fmt))
-        paths.append(image)
-    table = out / f"{name}.csv"
-    result.data.to_csv(table, index=False)
-    side = provenance.sidecar_path(table)
-    side.write_text(prov.to_json() + "\n")
-    return [*paths, table, side]
-
-
 # ------------------------------------------------------------------------------- gathering
-
-
-@dataclass
-class GridData:
-    grid: str
-    frame: pd.DataFrame  # tidy, FINISHED runs, eval/return and model/cosine
-    records: pd.DataFrame  # run_records of the FINISHED runs
-    runs_by_curve: dict[col.Curve, list[str]]
-    version_warning: str | None
-
-
-def gather(
-    tracking_uri: str,
-    profile: str,
-    grids: Sequence[str] = THESIS_GRIDS,
-    metrics: Sequence[str] = (figures.RETURN, figures.COSINE),
-) -> tuple[dict[str, GridData], dict[str, str]]:
-    """Collect and audit each grid's FINISHED runs: ({grid: data}, {grid: why it is missing}).
-
-    Raises `provenance.MixedConfigError` if any curve mixes configs.
-    """
-    data, missing = {}, {}
-    for grid in grids:
-        records = col.run_records(tracking_uri, grid, profile)
-        if records.empty:
-            missing[grid] = (
-                f"no FINISHED runs in experiment {schema.experiment_name(grid, profile)!r}"
-            )
-            continue
-        df = col.collect(tracking_uri, grid, profile, metrics=list(metrics))
-        if df.empty:
-            missing[grid] = f"no {', '.join(metrics)} points in {grid}/{profile}"
-            continue
-        by_curve, warning = provenance.audit(df, records)
-        data[grid] = GridData(grid, df, records, by_curve, warning)
-    return data, missing
 
 
 def latest_profile(tracking_uri: str, grids: Sequence[str] = THESIS_GRIDS) -> str | None:
@@ -384,15 +323,7 @@ def report_all(
     res.claims = claims_mod.evaluate(frames, settings, missing=missing)
     out.mkdir(parents=True, exist_ok=True)
     for name, table in (("summary", res.summary), ("claims", claims_mod.to_frame(res.claims))):
-        path = out / f"{name}.csv"
-        table.to_csv(path, index=False)
-        ids = sorted({r for d in data.values() for rs in d.runs_by_curve.values() for r in rs})
-        prov = provenance.build(
-            name, grid=",".join(data) or "-", records=_records(data), runs_by_curve={}, **prov_kw
-        )
-        prov.run_ids = ids
-        provenance.sidecar_path(path).write_text(prov.to_json() + "\n")
-        res.written += [path, provenance.sidecar_path(path)]
+        res.written += write_grids_table(out / f"{name}.csv", table, name, data, **prov_kw)
 
     description = ""
     try:
@@ -565,13 +496,6 @@ def _ablations(
         res.warnings += [f"{fname}: {w}" for w in warns]
         entries.append(markdown.FigureEntry(fname, ABLATION_CAPTION.format(grid=name), prov, warns))
     return entries
-
-
-def _records(data: dict[str, GridData]) -> pd.DataFrame:
-    frames = [d.records for d in data.values()]
-    if not frames:
-        return pd.DataFrame(columns=list(col.RECORD_COLUMNS))
-    return pd.concat(frames, ignore_index=True)
 
 
 def _fig3(

@@ -339,7 +339,7 @@ def write_grid_report(
     from realctl.report import collect as col
     from realctl.report import markdown, provenance
     from realctl.report import robustness as rr
-    from realctl.reproduce import save_figure
+    from realctl.report.output import save_figure
 
     res = load_results(tracking_uri, grid, profile, rcfg)
     if res.empty:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+from enum import StrEnum
 from pathlib import Path
 from typing import Annotated
 
@@ -50,6 +51,27 @@ JobsOpt = Annotated[
 ]
 
 
+class Band(StrEnum):
+    std = "std"
+    sem = "sem"
+    ci95 = "ci95"
+
+
+BandOpt = Annotated[
+    Band,
+    typer.Option(
+        "--band",
+        help="Band over seeds: one std, the standard error, or a 95% t interval (ci95).",
+    ),
+]
+OutOpt = Annotated[
+    Path | None,
+    typer.Option(
+        "--out", "-o", help="Output folder (default: figures/<profile>).", show_default=False
+    ),
+]
+
+
 def resolve_tracking_uri(uri: str | None) -> str:
     """--tracking-uri, else $MLFLOW_TRACKING_URI, else the embedded sqlite store in the cwd.
 
@@ -66,3 +88,59 @@ def fail(message: str, code: int = 2) -> typer.Exit:
     """Print one error line to stderr and return the Exit to raise."""
     typer.secho(f"error: {message}", err=True, fg=typer.colors.RED)
     return typer.Exit(code)
+
+
+def resolve_store_and_profile(
+    tracking_uri: str | None, grid: str | None, profile: str | None
+) -> tuple[str, str]:
+    """Tracking URI (checked: a missing file or a down server fails in seconds, one line) and
+    profile; an omitted profile is `DEFAULT_PROFILE` (paper), as for every command."""
+    from realctl.report.collect import check_store
+
+    del grid  # the default no longer depends on the store's contents
+    uri = resolve_tracking_uri(tracking_uri)
+    check_store(uri)
+    if profile is None:
+        profile = DEFAULT_PROFILE
+        typer.echo(f"profile: {profile} (the default; pass --profile to choose)")
+    return uri, profile
+
+
+def resolve_multi_grid_store(
+    tracking_uri: str | None, profile: str | None, *, require_runs: bool = False
+) -> tuple[str, str]:
+    """Store and profile for the commands spanning grids: the same rule as one grid's.
+
+    ``require_runs``: a profile with no experiment in the store is an error (with the profiles
+    it does have) rather than an empty report.
+    """
+    from realctl.report.collect import NoRunsError, stored_profiles
+
+    uri, profile = resolve_store_and_profile(tracking_uri, None, profile)
+    if require_runs and profile not in stored_profiles(uri):
+        raise NoRunsError(
+            error_line(
+                NoRunsError(f"no experiments of profile {profile!r} at {uri}"),
+                uri,
+                None,
+                profile,
+            )
+        )
+    return uri, profile
+
+
+def error_line(
+    exc: Exception, uri: str | None, grids: tuple[str, ...] | None, profile: str | None
+) -> str:
+    """The error's first line; for "no runs", plus the profiles the store does hold."""
+    from realctl.report.collect import NoRunsError, stored_profiles
+
+    line = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+    if isinstance(exc, NoRunsError) and uri is not None and profile is not None:
+        try:
+            others = stored_profiles(uri, grids) - {profile}
+        except Exception:  # only a hint: never hide the error behind another
+            others = set()
+        if others:
+            line += f" (the store has profile(s) {', '.join(sorted(others))}: pass --profile)"
+    return line

@@ -9,8 +9,15 @@ import typer
 from mlflow.exceptions import MlflowException
 
 from realctl import schema
-from realctl.cli.common import ConfigOpt, GridOpt, ProfileOpt, TrackingOpt, fail
-from realctl.cli.report import error_line, resolve_store_and_profile
+from realctl.cli.common import (
+    ConfigOpt,
+    GridOpt,
+    ProfileOpt,
+    TrackingOpt,
+    error_line,
+    fail,
+    resolve_store_and_profile,
+)
 from realctl.report import collect as col
 
 

@@ -1,11 +1,12 @@
 """`realctl report ...`: draw the thesis's figures, tables and claims from the runs in MLflow.
 
-Each command is a thin wrapper: resolve store and profile, `collect`, build the figure with
-`realctl.report.figures`, then write ``<out>/<name>.<format>`` (provenance in its metadata),
-``<out>/<name>.csv`` (the exact plotted numbers) and ``<out>/<name>.provenance.json`` (run ids,
-code versions, profile). A curve whose runs differ in a param other than the seed is refused
-(exit 2). ``claims``, ``summary`` and ``all`` span the grids; their plain functions live in
-`realctl.reproduce`.
+Each command is a thin wrapper: parse its options, resolve store and profile, call one plain
+function, print what it wrote and map errors to exit 2 (one line). The plain functions write
+``<out>/<name>.<format>`` (provenance in its metadata), ``<out>/<name>.csv`` (the exact plotted
+numbers) and ``<out>/<name>.provenance.json`` (run ids, code versions, profile); a curve whose
+runs differ in a param other than the seed is refused. They live under `realctl.report`:
+`curve_figure` (fig2, cosine, fig4, fig5, adversary), `snapshot` (fig3), `ablation`, `tables`
+(summary, claims), `compare`; `report all` is `realctl.reproduce.report_all`.
 """
 
 from __future__ import annotations
@@ -21,18 +22,24 @@ import typer
 from mlflow.exceptions import MlflowException
 from typer.core import TyperGroup
 
-from realctl import schema
 from realctl.cli.common import (
     DEFAULT_PROFILE,
+    Band,
+    BandOpt,
     ConfigOpt,
     GridOpt,
+    OutOpt,
     ProfileOpt,
     TrackingOpt,
+    error_line,
     fail,
+    resolve_multi_grid_store,
+    resolve_store_and_profile,
     resolve_tracking_uri,
 )
 from realctl.report import collect as col
-from realctl.report import figures, provenance
+from realctl.report import figures
+from realctl.report.output import Written
 
 # Headless: figures are files, never windows. The figures build Figure objects without pyplot,
 # so this only matters if something imports pyplot later.
@@ -70,102 +77,20 @@ app = typer.Typer(
 SNAPSHOT_SAMPLES = 900
 
 
-class Band(StrEnum):
-    std = "std"
-    sem = "sem"
-    ci95 = "ci95"
-
-
 class Format(StrEnum):
     png = "png"
     pdf = "pdf"
     svg = "svg"
 
 
-BandOpt = Annotated[
-    Band,
-    typer.Option(
-        "--band",
-        help="Band over seeds: one std, the standard error, or a 95% t interval (ci95).",
-    ),
-]
-OutOpt = Annotated[
-    Path | None,
-    typer.Option(
-        "--out", "-o", help="Output folder (default: figures/<profile>).", show_default=False
-    ),
-]
 FormatOpt = Annotated[Format, typer.Option("--format", "-f", help="Image format.")]
 
 
-def expected_seeds(
-    config: Path | None, grid: str, profile: str, tracking_uri: str
-) -> list[int] | None:
-    """The seeds experiments.toml gives the grid at this profile, for missing-seed warnings.
-
-    A grid the file does not know (runs made from another config) falls back to every seed
-    that has a run of any status in the experiment; None if there are none.
-    """
-    from realctl.grid import GridError, load
-
-    try:
-        return list(load(config).grid(grid, profile).seeds)
-    except GridError:
-        runs = col.list_runs(tracking_uri, grid, profile, statuses=None)
-        return sorted(set(runs["seed"].astype(int))) or None
-
-
-def resolve_store_and_profile(
-    tracking_uri: str | None, grid: str | None, profile: str | None
-) -> tuple[str, str]:
-    """Tracking URI (checked: a missing file or a down server fails in seconds, one line) and
-    profile; an omitted profile is `DEFAULT_PROFILE` (paper), as for every command."""
-    del grid  # the default no longer depends on the store's contents
-    uri = resolve_tracking_uri(tracking_uri)
-    col.check_store(uri)
-    if profile is None:
-        profile = DEFAULT_PROFILE
-        typer.echo(f"profile: {profile} (the default; pass --profile to choose)")
-    return uri, profile
-
-
-def error_line(
-    exc: Exception, uri: str | None, grids: tuple[str, ...] | None, profile: str | None
-) -> str:
-    """The error's first line; for "no runs", plus the profiles the store does hold."""
-    line = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-    if isinstance(exc, col.NoRunsError) and uri is not None and profile is not None:
-        try:
-            others = col.stored_profiles(uri, grids) - {profile}
-        except Exception:  # only a hint: never hide the error behind another
-            others = set()
-        if others:
-            line += f" (the store has profile(s) {', '.join(sorted(others))}: pass --profile)"
-    return line
-
-
-def _report_version() -> str:
-    from realctl.api import code_version
-
-    return code_version()
-
-
-def _write(
-    result: figures.FigureResult,
-    out: Path,
-    name: str,
-    fmt: Format,
-    prov: provenance.Provenance,
-    extra_warnings: tuple[str | None, ...] = (),
-) -> None:
-    from realctl.reproduce import save_figure
-
-    paths = save_figure(result, out, name, prov, formats=(fmt.value,))
-    for path in paths:
+def _echo_written(written: Written) -> None:
+    for path in written.paths:
         typer.echo(f"wrote {path}")
-    for warning in (result.warning, *extra_warnings):
-        if warning:
-            typer.secho(f"warning: {warning}", err=True, fg=typer.colors.YELLOW)
+    for warning in written.warnings:
+        typer.secho(f"warning: {warning}", err=True, fg=typer.colors.YELLOW)
 
 
 def _curve_command(
@@ -181,38 +106,26 @@ def _curve_command(
     tracking_uri: str | None,
     config: Path | None,
 ) -> None:
+    from realctl.report.curve_figure import write_curve_figure
+
     uri = None
     try:
         uri, profile = resolve_store_and_profile(tracking_uri, grid, profile)
-        records = col.run_records(uri, grid, profile)
-        if name in figures.FIGURE_ENV:  # the adversary figure draws any env
-            # Before the histories: a grid of another env is refused in seconds (fig4 of
-            # frozenlake).
-            figures.check_env(name, figures.FIGURE_ENV[name], records["env"].unique(), grid)
-        metrics = (metric,) if isinstance(metric, str) else metric
-        df = col.collect(uri, grid, profile, metrics=list(metrics))
-        if df.empty:
-            raise col.NoRunsError(
-                f"no FINISHED runs with {' or '.join(map(repr, metrics))} in experiment "
-                f"{schema.experiment_name(grid, profile)!r} at {uri}"
-            )
-        seeds = expected_seeds(config, grid, profile, uri)
-        result = build(df, band=band.value, expected_seeds=seeds)
-        # Audit exactly the curves drawn: one config per curve, code versions noted.
-        by_curve, version_warning = provenance.audit(df, records, figures.drawn_curves(result.data))
-        prov = provenance.build(
+        written = write_curve_figure(
             name,
+            build,
+            metric,
+            tracking_uri=uri,
             grid=grid,
             profile=profile,
             band=band.value,
-            tracking_uri=uri,
-            report_version=_report_version(),
-            records=records,
-            runs_by_curve=by_curve,
+            out=out or Path("figures") / profile,
+            fmt=fmt.value,
+            config=config,
         )
     except (col.ReportError, MlflowException) as exc:
         raise fail(error_line(exc, uri, (grid,), profile)) from None
-    _write(result, out or Path("figures") / profile, name, fmt, prov, (version_warning,))
+    _echo_written(written)
 
 
 @app.command("fig2")
@@ -364,27 +277,25 @@ def fig3(
     The run's snapshot at --samples or, if it has none there, the nearest one it has (with a
     warning), as `report all` does. --band is accepted for symmetry and unused (one run).
     """
-    from realctl.report.snapshot import build_fig3
+    from realctl.report.snapshot import write_fig3
 
     del band, config
     uri = None
     try:
         uri, profile = resolve_store_and_profile(tracking_uri, grid, profile)
-        records = col.run_records(uri, grid, profile)
-        f3 = build_fig3(
+        written = write_fig3(
             uri,
-            records,
             grid=grid,
+            profile=profile,
             eps=eps,
-            seeds=[seed],
+            seed=seed,
             samples=samples,
-            prov_kw=dict(
-                profile=profile, band=None, tracking_uri=uri, report_version=_report_version()
-            ),
+            out=out or Path("figures") / profile,
+            fmt=fmt.value,
         )
     except (col.ReportError, MlflowException) as exc:
         raise fail(error_line(exc, uri, (grid,), profile)) from None
-    _write(f3.result, out or Path("figures") / profile, "fig3", fmt, f3.prov, (f3.warning,))
+    _echo_written(written)
 
 
 @app.command("ablation")
@@ -425,60 +336,25 @@ def ablation(
         if not g.sweep:
             raise GridError("", f"grids.{grid}", "has no [sweep]: nothing to ablate")
         uri, profile = resolve_store_and_profile(tracking_uri, grid, profile)
-        g = load(config).grid(grid, profile)
-        df = col.collect(uri, grid, profile, metrics=[figures.RETURN])
-        if df.empty:
-            raise col.NoRunsError(
-                f"no FINISHED runs with {figures.RETURN!r} in experiment "
-                f"{schema.experiment_name(grid, profile)!r} at {uri}"
-            )
-        records = col.run_records(uri, grid, profile)
-        result = ablation_mod.ablation_figure(
-            df, g.sweep, g.eps, settings, title=f"{grid}/{profile}"
-        )
-        by_curve, version_warning = provenance.audit(df, records)
-        prov = provenance.build(
-            f"ablation_{grid}",
-            grid=grid,
-            profile=profile,
-            band=None,
-            tracking_uri=uri,
-            report_version=_report_version(),
-            records=records,
-            runs_by_curve=by_curve,
+        written = ablation_mod.write_ablation(
+            uri,
+            grid,
+            profile,
+            g.sweep,
+            g.eps,
+            settings,
+            out=out or Path("figures") / profile,
+            fmt=fmt.value,
         )
     except GridError as exc:
         raise fail(str(exc)) from None
     except (col.ReportError, MlflowException) as exc:
         raise fail(str(exc).splitlines()[0] if str(exc) else type(exc).__name__) from None
-    typer.echo(ablation_mod.markdown_table(result.data))
-    _write(
-        result, out or Path("figures") / profile, f"ablation_{grid}", fmt, prov, (version_warning,)
-    )
+    typer.echo(ablation_mod.markdown_table(written.result.data))
+    _echo_written(written)
 
 
 # ------------------------------------------------------------------ claims, summary, all
-
-
-def _multi_grid_store(
-    tracking_uri: str | None, profile: str | None, *, require_runs: bool = False
-) -> tuple[str, str]:
-    """Store and profile for the commands spanning grids: the same rule as one grid's.
-
-    ``require_runs``: a profile with no experiment in the store is an error (with the profiles
-    it does have) rather than an empty report.
-    """
-    uri, profile = resolve_store_and_profile(tracking_uri, None, profile)
-    if require_runs and profile not in col.stored_profiles(uri):
-        raise col.NoRunsError(
-            error_line(
-                col.NoRunsError(f"no experiments of profile {profile!r} at {uri}"),
-                uri,
-                None,
-                profile,
-            )
-        )
-    return uri, profile
 
 
 ResamplesOpt = Annotated[
@@ -523,30 +399,6 @@ def _settings(resamples, rng_seed, early_fraction, margin, min_seeds=None):
     )
 
 
-def _sidecar(path: Path, name: str, profile: str, uri: str, band: str | None, data) -> None:
-    records = [d.records for d in data.values()]
-    import pandas as pd
-
-    recs = (
-        pd.concat(records, ignore_index=True)
-        if records
-        else pd.DataFrame(columns=list(col.RECORD_COLUMNS))
-    )
-    by_curve = {c: r for d in data.values() for c, r in d.runs_by_curve.items()}
-    prov = provenance.build(
-        name,
-        grid=",".join(data) or "-",
-        profile=profile,
-        band=band,
-        tracking_uri=uri,
-        report_version=_report_version(),
-        records=recs,
-        runs_by_curve={},
-    )
-    prov.run_ids = sorted({r for rs in by_curve.values() for r in rs})
-    provenance.sidecar_path(path).write_text(prov.to_json() + "\n")
-
-
 @app.command("claims")
 def claims(
     profile: ProfileOpt = None,
@@ -564,28 +416,19 @@ def claims(
     printed with the results.
     """
     from realctl.report import claims as claims_mod
-    from realctl.reproduce import gather
+    from realctl.report.tables import write_claims
 
     settings = _settings(resamples, rng_seed, early_fraction, margin, min_seeds)
     uri = None
     try:
-        uri, profile = _multi_grid_store(tracking_uri, profile, require_runs=True)
-        data, missing = gather(uri, profile)
-        results = claims_mod.evaluate(
-            {g: d.frame for g, d in data.items()}, settings, missing=missing
-        )
+        uri, profile = resolve_multi_grid_store(tracking_uri, profile, require_runs=True)
+        res = write_claims(uri, profile, out or Path("figures") / profile, settings)
     except (col.ReportError, MlflowException) as exc:
         raise fail(error_line(exc, uri, None, profile)) from None
-    typer.echo(claims_mod.format_text(results, settings))
-    for d in data.values():
-        if d.version_warning:
-            typer.secho(f"warning: {d.grid}: {d.version_warning}", err=True, fg=typer.colors.YELLOW)
-    folder = out or Path("figures") / profile
-    folder.mkdir(parents=True, exist_ok=True)
-    path = folder / "claims.csv"
-    claims_mod.to_frame(results).to_csv(path, index=False)
-    _sidecar(path, "claims", profile, uri, None, data)
-    typer.echo(f"wrote {path}")
+    typer.echo(claims_mod.format_text(res.results, settings))
+    for warning in res.warnings:
+        typer.secho(f"warning: {warning}", err=True, fg=typer.colors.YELLOW)
+    typer.echo(f"wrote {res.paths[0]}")
 
 
 @app.command("summary")
@@ -600,35 +443,18 @@ def summary(
     Prints a markdown table and writes <out>/summary.csv (default figures/<profile>).
     """
     from realctl.report import summary as summary_mod
-    from realctl.reproduce import gather
+    from realctl.report.tables import write_summary
 
     uri = None
     try:
-        uri, profile = _multi_grid_store(tracking_uri, profile)
-        data, missing = gather(uri, profile, metrics=(figures.RETURN,))
-        table = summary_mod.summarize({g: d.frame for g, d in data.items()}, band.value)
+        uri, profile = resolve_multi_grid_store(tracking_uri, profile)
+        res = write_summary(uri, profile, out or Path("figures") / profile, band=band.value)
     except (col.ReportError, MlflowException) as exc:
         raise fail(error_line(exc, uri, None, profile)) from None
-    if table.empty:
-        raise fail(
-            error_line(
-                col.NoRunsError(
-                    f"no FINISHED runs with eval/return for profile {profile!r} at {uri}"
-                ),
-                uri,
-                None,
-                profile,
-            )
-        )
-    typer.echo(summary_mod.markdown_table(table))
-    for grid, why in missing.items():
+    typer.echo(summary_mod.markdown_table(res.table))
+    for grid, why in res.missing.items():
         typer.echo(f"note: {grid}: {why}")
-    folder = out or Path("figures") / profile
-    folder.mkdir(parents=True, exist_ok=True)
-    path = folder / "summary.csv"
-    table.to_csv(path, index=False)
-    _sidecar(path, "summary", profile, uri, band.value, data)
-    typer.echo(f"wrote {path}")
+    typer.echo(f"wrote {res.paths[0]}")
 
 
 @app.command("all")
@@ -644,7 +470,7 @@ def all_(
 
     uri = None
     try:
-        uri, profile = _multi_grid_store(tracking_uri, profile, require_runs=True)
+        uri, profile = resolve_multi_grid_store(tracking_uri, profile, require_runs=True)
         res = report_all(
             uri, profile, out or Path("figures") / profile, band=band.value, config=config
         )
@@ -688,6 +514,7 @@ def compare_cmd(
     Profile A is --profile (default: paper); the bf16 precision check is
     `--profile precision_bf16 --against precision_fp32` (docs/REPRODUCTION.md).
     """
+    from realctl.api import code_version
     from realctl.report import compare as cmp
 
     profile = profile or DEFAULT_PROFILE
@@ -703,7 +530,7 @@ def compare_cmd(
             metric=metric,
             margin=margin,
             band=band.value,
-            report_version=_report_version(),
+            report_version=code_version(),
         )
     except (col.ReportError, MlflowException) as exc:
         raise fail(str(exc).splitlines()[0] if str(exc) else type(exc).__name__) from None

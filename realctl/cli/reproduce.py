@@ -8,8 +8,16 @@ from typing import Annotated
 
 import typer
 
-from realctl.cli.common import ConfigOpt, JobsOpt, TrackingOpt, fail, resolve_tracking_uri
-from realctl.cli.report import Band, BandOpt, echo_all
+from realctl.cli.common import (
+    Band,
+    BandOpt,
+    ConfigOpt,
+    JobsOpt,
+    TrackingOpt,
+    fail,
+    resolve_tracking_uri,
+)
+from realctl.cli.report import echo_all
 from realctl.grid import GridError, load
 
 

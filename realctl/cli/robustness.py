@@ -8,14 +8,16 @@ import typer
 from mlflow.exceptions import MlflowException
 
 from realctl.cli.common import (
+    Band,
+    BandOpt,
     ConfigOpt,
     GridOpt,
+    OutOpt,
     ProfileOpt,
     TrackingOpt,
     fail,
     resolve_tracking_uri,
 )
-from realctl.cli.report import Band, BandOpt, OutOpt
 from realctl.grid import GridError, load
 
 

@@ -22,8 +22,9 @@ so the comparison stays paired; a fresh ``default_rng(rng_seed)`` per statistic)
 - ``d_claim``: how much the arm moves that effect: claim(combination) - claim(anchor);
 - ``d_real`` and ``d_base``: how much it moves each side's own early AUC (combination - anchor).
 
-The two anchors also get a row each (``ref`` and ``alt``) with their claim effect. Pure: returns
-a figure (the forest plot) and its table; the CLI writes them.
+The two anchors also get a row each (``ref`` and ``alt``) with their claim effect.
+`ablation_figure` is pure: it returns a figure (the forest plot) and its table;
+`write_ablation` reads the grid's runs from the store and writes both.
 """
 
 from __future__ import annotations
@@ -31,12 +32,15 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 
+from realctl.report import collect as col
+from realctl.report import figures, provenance
 from realctl.report.claims import (
     CONTRADICTED,
     HOLDS,
@@ -50,8 +54,9 @@ from realctl.report.claims import (
 )
 from realctl.report.collect import Curve, NoRunsError, curves_in
 from realctl.report.figures import FigureResult
+from realctl.report.output import Written, write_figure
 from realctl.report.plots import curve_label, plot_forest
-from realctl.schema import format_value, sweep_label
+from realctl.schema import experiment_name, format_value, sweep_label
 
 STATS = ("claim", "d_claim", "d_real", "d_base")
 COLUMNS = (
@@ -316,6 +321,47 @@ def ablation_figure(
     if len(gaps):
         warning = f"{len(gaps)} arm(s) without runs: " + "; ".join(gaps["label"].head(4))
     return FigureResult(fig, table, warning)
+
+
+def write_ablation(
+    tracking_uri: str,
+    grid: str,
+    profile: str,
+    sweep: Sequence[tuple[str, Sequence[Any]]],
+    eps_values: Sequence[float],
+    settings: Settings,
+    *,
+    out: Path,
+    fmt: str,
+    report_version: str | None = None,
+) -> Written:
+    """`ablation_figure` of the grid's FINISHED runs, written as ``<out>/ablation_<grid>.<fmt>``
+    + CSV (the table) + provenance. Raises `NoRunsError` if no run has a return point."""
+    df = col.collect(tracking_uri, grid, profile, metrics=[figures.RETURN])
+    if df.empty:
+        raise NoRunsError(
+            f"no FINISHED runs with {figures.RETURN!r} in experiment "
+            f"{experiment_name(grid, profile)!r} at {tracking_uri}"
+        )
+    records = col.run_records(tracking_uri, grid, profile)
+    result = ablation_figure(df, sweep, eps_values, settings, title=f"{grid}/{profile}")
+    by_curve, version_warning = provenance.audit(df, records)
+    if report_version is None:
+        from realctl.api import code_version
+
+        report_version = code_version()
+    name = f"ablation_{grid}"
+    prov = provenance.build(
+        name,
+        grid=grid,
+        profile=profile,
+        band=None,
+        tracking_uri=tracking_uri,
+        report_version=report_version,
+        records=records,
+        runs_by_curve=by_curve,
+    )
+    return write_figure(result, out, name, fmt, prov, (version_warning,))
 
 
 def _num(x: float) -> str:

@@ -269,7 +269,7 @@ def run_compare(
     from realctl.report import collect as col
     from realctl.report import figures, provenance
     from realctl.report.figures import FigureResult
-    from realctl.reproduce import save_figure
+    from realctl.report.output import save_figure
 
     name = name or f"compare_{grid}_{profile_a}_vs_{profile_b}"
     frames, records = {}, []

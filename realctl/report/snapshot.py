@@ -9,12 +9,14 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
 import pandas as pd
 
 from realctl import schema
 from realctl.report import collect as col
 from realctl.report import figures, provenance
+from realctl.report.output import Written, write_figure
 from realctl.report.plots import curve_label
 
 
@@ -86,3 +88,36 @@ def build_fig3(
         f"run(s) {ids} of {label} have no snapshot artifact ({wanted} or any other "
         f"{schema.FROZENLAKE_SNAPSHOT.format(samples='<samples>')})"
     )
+
+
+def write_fig3(
+    tracking_uri: str,
+    *,
+    grid: str,
+    profile: str,
+    eps: float,
+    seed: int,
+    samples: int,
+    out: Path,
+    fmt: str,
+    report_version: str | None = None,
+) -> Written:
+    """`realctl report fig3`: `build_fig3` of one seed's run, written as ``<out>/fig3.<fmt>``
+    + CSV + provenance; the warning says when the snapshot shown is not at ``samples``."""
+    records = col.run_records(tracking_uri, grid, profile)
+    if report_version is None:
+        from realctl.api import code_version
+
+        report_version = code_version()
+    f3 = build_fig3(
+        tracking_uri,
+        records,
+        grid=grid,
+        eps=eps,
+        seeds=[seed],
+        samples=samples,
+        prov_kw=dict(
+            profile=profile, band=None, tracking_uri=tracking_uri, report_version=report_version
+        ),
+    )
+    return write_figure(f3.result, out, "fig3", fmt, f3.prov, (f3.warning,))
