@@ -126,3 +126,22 @@ def test_summarize_averages_duplicate_runs_of_a_seed_and_uses_the_last_10_percen
     one = sm.summarize({"g": pd.DataFrame(rows[:20])})
     assert math.isnan(one["final_half"].iloc[0])  # one seed: no band
     assert "| g | REAL ε=0.3 | 1 | 20 |" in sm.markdown_table(one)
+
+
+def test_cli_summary_sidecar_names_the_runs_of_every_grid(store, tmp_path):
+    """The table spans the grids, so its provenance lists every grid's runs (curve keys such as
+    REAL eps=0 recur across grids and must not hide one grid's runs behind another's)."""
+    from realctl.report import provenance
+
+    res = runner.invoke(
+        app,
+        ["report", "summary", "--tracking-uri", store.uri, "--profile", "paper"]
+        + ["--out", str(tmp_path)],
+    )
+    assert res.exit_code == 0, res.output
+    want = sorted(
+        rid
+        for (grid, profile, *_, status), rid in store.runs.items()
+        if profile == "paper" and status == "FINISHED" and grid in fake_store.ENV_IDS
+    )
+    assert provenance.read_sidecar(tmp_path / "summary.csv")["run_ids"] == want
