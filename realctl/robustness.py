@@ -175,7 +175,7 @@ def robustness_pass(
 
     Raises GridError for a bad sweep, StoreError if the store cannot be opened.
     """
-    from realctl.runner import cell_states
+    from realctl.execution.runner import cell_states
 
     rcfg = exps.robustness(grid, profile)
     key = sweep_key(rcfg)
@@ -339,7 +339,7 @@ def write_grid_report(
     from realctl.report import collect as col
     from realctl.report import markdown, provenance
     from realctl.report import robustness as rr
-    from realctl.reproduce import save_figure
+    from realctl.report.output import save_figure
 
     res = load_results(tracking_uri, grid, profile, rcfg)
     if res.empty:
