@@ -40,7 +40,7 @@ import pandas as pd
 from matplotlib.figure import Figure
 
 from realctl.report import collect as col
-from realctl.report import figures, provenance
+from realctl.report import figures
 from realctl.report.claims import (
     CONTRADICTED,
     HOLDS,
@@ -54,7 +54,7 @@ from realctl.report.claims import (
 )
 from realctl.report.collect import Curve, NoRunsError, curves_in
 from realctl.report.figures import FigureResult
-from realctl.report.output import Written, write_figure
+from realctl.report.output import Written, write_audited_figure
 from realctl.report.plots import curve_label, plot_forest
 from realctl.schema import experiment_name, format_value, sweep_label
 
@@ -345,23 +345,19 @@ def write_ablation(
         )
     records = col.run_records(tracking_uri, grid, profile)
     result = ablation_figure(df, sweep, eps_values, settings, title=f"{grid}/{profile}")
-    by_curve, version_warning = provenance.audit(df, records)
-    if report_version is None:
-        from realctl.api import code_version
-
-        report_version = code_version()
-    name = f"ablation_{grid}"
-    prov = provenance.build(
-        name,
+    return write_audited_figure(
+        result,
+        df,
+        records,
+        out=out,
+        name=f"ablation_{grid}",
+        fmt=fmt,
         grid=grid,
         profile=profile,
         band=None,
         tracking_uri=tracking_uri,
         report_version=report_version,
-        records=records,
-        runs_by_curve=by_curve,
     )
-    return write_figure(result, out, name, fmt, prov, (version_warning,))
 
 
 def _num(x: float) -> str:

@@ -12,8 +12,8 @@ from pathlib import Path
 
 from realctl import schema
 from realctl.report import collect as col
-from realctl.report import figures, provenance
-from realctl.report.output import Written, write_figure
+from realctl.report import figures
+from realctl.report.output import Written, write_audited_figure
 
 
 def expected_seeds(
@@ -68,19 +68,17 @@ def write_curve_figure(
         )
     seeds = expected_seeds(config, grid, profile, tracking_uri)
     result = build(df, band=band, expected_seeds=seeds)
-    by_curve, version_warning = provenance.audit(df, records, figures.drawn_curves(result.data))
-    if report_version is None:
-        from realctl.api import code_version
-
-        report_version = code_version()
-    prov = provenance.build(
-        name,
+    return write_audited_figure(
+        result,
+        df,
+        records,
+        out=out,
+        name=name,
+        fmt=fmt,
         grid=grid,
         profile=profile,
         band=band,
         tracking_uri=tracking_uri,
         report_version=report_version,
-        records=records,
-        runs_by_curve=by_curve,
+        curves=figures.drawn_curves(result.data),
     )
-    return write_figure(result, out, name, fmt, prov, (version_warning,))

@@ -14,6 +14,7 @@ from pathlib import Path
 import pandas as pd
 
 from realctl.report import provenance
+from realctl.report.collect import Curve
 from realctl.report.figures import FigureResult
 
 IMAGE_FORMATS = ("png", "pdf")
@@ -62,6 +63,42 @@ def write_figure(
     paths = save_figure(result, out, name, prov, formats=(fmt,))
     warnings = [w for w in (result.warning, *extra_warnings) if w]
     return Written(result, paths, warnings)
+
+
+def write_audited_figure(
+    result: FigureResult,
+    df: pd.DataFrame,
+    records: pd.DataFrame,
+    *,
+    out: Path,
+    name: str,
+    fmt: str,
+    grid: str,
+    profile: str,
+    band: str | None,
+    tracking_uri: str,
+    report_version: str | None = None,
+    curves: Sequence[Curve] | None = None,
+) -> Written:
+    """A figure drawn from one grid's tidy frame ``df``: audit the curves drawn (one config per
+    curve, a code-version warning), build the provenance and `write_figure` it. ``curves`` are
+    those drawn (default: every curve of ``df``); ``report_version`` defaults to this code's."""
+    by_curve, version_warning = provenance.audit(df, records, curves)
+    if report_version is None:
+        from realctl.api import code_version
+
+        report_version = code_version()
+    prov = provenance.build(
+        name,
+        grid=grid,
+        profile=profile,
+        band=band,
+        tracking_uri=tracking_uri,
+        report_version=report_version,
+        records=records,
+        runs_by_curve=by_curve,
+    )
+    return write_figure(result, out, name, fmt, prov, (version_warning,))
 
 
 def write_table(
