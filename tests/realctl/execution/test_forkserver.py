@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 from pathlib import Path
@@ -97,12 +98,37 @@ def test_fork_server_reports_exit_codes_and_stderr(tmp_path):
         server.spawn({"env": "probe"}, tmp_path / "late.err")
 
 
+def _freeze_two_running_cells(tmp: Path, server: int):
+    """SIGSTOP the server's two workers if both their runs are RUNNING: (pids, run ids), else
+    resume them and return None. Frozen, neither cell can finish before the kill (under load
+    one did, between the polls and the kill, in CI)."""
+    kids = _children(server)
+    if len(kids) != 2:
+        return None
+    for pid in kids:
+        with contextlib.suppress(ProcessLookupError):  # a cell that just ended
+            os.kill(pid, signal.SIGSTOP)
+    try:
+        running = {
+            r.info.run_id
+            for r in runs(tmp)
+            if r.info.status == "RUNNING" and r.data.tags.get(schema.TAG_PID) in map(str, kids)
+        }
+    except Exception:  # a frozen worker may hold the sqlite write lock: try again
+        running = set()
+    if len(running) == 2:
+        return kids, running
+    for pid in kids:
+        with contextlib.suppress(ProcessLookupError):
+            os.kill(pid, signal.SIGCONT)
+    return None
+
+
 def test_killed_fork_server_fails_its_cells_and_the_grid_goes_on(tmp_path):
     write_probe(tmp_path, iterations=30, seconds=0.2)
     proc = realctl(["run", "--grid", "probe", "--jobs", "2", "--retries", "1"], tmp_path)
     (server,) = wait_for(lambda: _fork_server_of(proc.pid))
-    wait_for(lambda: len([r for r in runs(tmp_path) if r.info.status == "RUNNING"]) == 2)
-    workers = wait_for(lambda: (kids := _children(server)) and len(kids) == 2 and kids)
+    workers, interrupted = wait_for(lambda: _freeze_two_running_cells(tmp_path, server))
     os.kill(server, signal.SIGKILL)
     out, err = proc.communicate(timeout=240)
     assert proc.returncode == 0, err
@@ -112,7 +138,7 @@ def test_killed_fork_server_fails_its_cells_and_the_grid_goes_on(tmp_path):
     st = statuses(tmp_path)
     assert len(st) == 6 and all(v[-1] == "FINISHED" for v in st.values())
     failed = [r for r in runs(tmp_path) if r.info.status == "FAILED"]
-    assert len(failed) == 2
+    assert {r.info.run_id for r in failed} == interrupted
     assert all("SIGKILL" in r.data.tags[schema.TAG_FAILURE] for r in failed)
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import signal
 import time
+from pathlib import Path
 
 import pytest
 from typer.testing import CliRunner
@@ -88,16 +89,29 @@ def _pids_of(run_list):
     return [int(r.data.tags[schema.TAG_PID]) for r in run_list if schema.TAG_PID in r.data.tags]
 
 
+def _frozen_running_cell(tmp: Path):
+    """A RUNNING cell whose worker is SIGSTOPped, so it cannot finish before the test kills it
+    (a 3.6 s cell could, between a poll and the kill, on a loaded machine); else None."""
+    for r in runs(tmp):
+        if r.info.status == "RUNNING" and schema.TAG_PID in r.data.tags:
+            pid = int(r.data.tags[schema.TAG_PID])
+            try:
+                os.kill(pid, signal.SIGSTOP)
+            except ProcessLookupError:  # it just ended
+                continue
+            try:
+                if store.client(uri_for(tmp)).get_run(r.info.run_id).info.status == "RUNNING":
+                    return r
+            except Exception:  # the frozen worker may hold the sqlite write lock: try again
+                pass
+            os.kill(pid, signal.SIGCONT)
+    return None
+
+
 def test_kill9_of_one_worker(tmp_path):
     write_probe(tmp_path, iterations=12, seconds=0.3)
     proc = realctl(["run", "--grid", "probe", "--jobs", "3"], tmp_path)
-    victim = wait_for(
-        lambda: [
-            r
-            for r in runs(tmp_path)
-            if r.info.status == "RUNNING" and schema.TAG_PID in r.data.tags
-        ]
-    )[0]
+    victim = wait_for(lambda: _frozen_running_cell(tmp_path))
     os.kill(int(victim.data.tags[schema.TAG_PID]), signal.SIGKILL)
     out, err = proc.communicate(timeout=180)
     assert proc.returncode == 1, err
