@@ -56,7 +56,7 @@ from realctl.report.collect import Curve, NoRunsError, curves_in
 from realctl.report.figures import FigureResult
 from realctl.report.output import Written, write_audited_figure
 from realctl.report.plots import curve_label, plot_forest
-from realctl.schema import experiment_name, format_value, sweep_label
+from realctl.schema import format_value, sweep_label
 
 STATS = ("claim", "d_claim", "d_real", "d_base")
 COLUMNS = (
@@ -337,12 +337,7 @@ def write_ablation(
 ) -> Written:
     """`ablation_figure` of the grid's FINISHED runs, written as ``<out>/ablation_<grid>.<fmt>``
     + CSV (the table) + provenance. Raises `NoRunsError` if no run has a return point."""
-    df = col.collect(tracking_uri, grid, profile, metrics=[figures.RETURN])
-    if df.empty:
-        raise NoRunsError(
-            f"no FINISHED runs with {figures.RETURN!r} in experiment "
-            f"{experiment_name(grid, profile)!r} at {tracking_uri}"
-        )
+    df = col.collect_finished(tracking_uri, grid, profile, [figures.RETURN])
     records = col.run_records(tracking_uri, grid, profile)
     result = ablation_figure(df, sweep, eps_values, settings, title=f"{grid}/{profile}")
     return write_audited_figure(

@@ -248,6 +248,20 @@ def collect(
     return frame.reset_index(drop=True)
 
 
+def collect_finished(
+    tracking_uri: str, grid: str, profile: str, metrics: Sequence[str]
+) -> pd.DataFrame:
+    """`collect` of the grid's FINISHED runs' ``metrics``; raises `NoRunsError` (naming the
+    metrics, the experiment and the store) if no such run has a point of them."""
+    df = collect(tracking_uri, grid, profile, metrics=metrics)
+    if df.empty:
+        raise NoRunsError(
+            f"no FINISHED runs with {' or '.join(map(repr, metrics))} in experiment "
+            f"{schema.experiment_name(grid, profile)!r} at {tracking_uri}"
+        )
+    return df
+
+
 def sweep_table(
     tracking_uri: str, grid: str, profile: str, *, statuses: Sequence[str] | None = None
 ) -> pd.DataFrame:

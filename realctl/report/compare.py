@@ -265,7 +265,6 @@ def run_compare(
     ``<name>_table.csv`` (one row per curve). Raises `NoRunsError` if a side has no runs."""
     from pathlib import Path
 
-    from realctl import schema
     from realctl.report import collect as col
     from realctl.report import figures, provenance
     from realctl.report.figures import FigureResult
@@ -274,13 +273,7 @@ def run_compare(
     name = name or f"compare_{grid}_{profile_a}_vs_{profile_b}"
     frames, records = {}, []
     for prof in (profile_a, profile_b):
-        df = col.collect(tracking_uri, grid, prof, metrics=[metric])
-        if df.empty:
-            raise col.NoRunsError(
-                f"no FINISHED runs with {metric!r} in experiment "
-                f"{schema.experiment_name(grid, prof)!r} at {tracking_uri}"
-            )
-        frames[prof] = df
+        frames[prof] = col.collect_finished(tracking_uri, grid, prof, [metric])
         records.append(col.run_records(tracking_uri, grid, prof))
     envs = [figures.env_family(e) for e in records[0]["env"].unique() if isinstance(e, str) and e]
     env = envs[0] if envs else grid

@@ -10,7 +10,6 @@ from __future__ import annotations
 from collections.abc import Callable
 from pathlib import Path
 
-from realctl import schema
 from realctl.report import collect as col
 from realctl.report import figures
 from realctl.report.output import Written, write_audited_figure
@@ -60,12 +59,7 @@ def write_curve_figure(
         # frozenlake).
         figures.check_env(name, figures.FIGURE_ENV[name], records["env"].unique(), grid)
     metrics = (metric,) if isinstance(metric, str) else metric
-    df = col.collect(tracking_uri, grid, profile, metrics=list(metrics))
-    if df.empty:
-        raise col.NoRunsError(
-            f"no FINISHED runs with {' or '.join(map(repr, metrics))} in experiment "
-            f"{schema.experiment_name(grid, profile)!r} at {tracking_uri}"
-        )
+    df = col.collect_finished(tracking_uri, grid, profile, list(metrics))
     seeds = expected_seeds(config, grid, profile, tracking_uri)
     result = build(df, band=band, expected_seeds=seeds)
     return write_audited_figure(

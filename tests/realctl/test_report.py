@@ -73,6 +73,16 @@ def test_collect_filters_metrics_and_statuses(store):
     assert list(col.collect(store.uri, "nosuchgrid", "paper").columns) == list(col.COLUMNS)
 
 
+def test_collect_finished_raises_naming_the_metric_experiment_and_store(store):
+    df = col.collect_finished(store.uri, "frozenlake", "paper", ["eval/return"])
+    assert set(df["metric"]) == {"eval/return"} and set(df["status"]) == {"FINISHED"}
+    with pytest.raises(col.NoRunsError) as err:
+        col.collect_finished(store.uri, "frozenlake", "nosuchprofile", ["eval/return", "x/y"])
+    msg = str(err.value)
+    assert "'eval/return' or 'x/y'" in msg and store.uri in msg
+    assert schema.experiment_name("frozenlake", "nosuchprofile") in msg
+
+
 def test_missing_seeds_per_curve(store):
     miss = col.missing_seeds(store.uri, "frozenlake", "paper", [0, 1, 2])
     assert miss == {("real", 0.9): [2], ("mean", None): [1]}
