@@ -8,8 +8,10 @@ from __future__ import annotations
 
 import contextlib
 import fcntl
+import hashlib
 import json
 import os
+import re
 import socket
 import sys
 import tempfile
@@ -38,8 +40,6 @@ def lock_dir(uri: str) -> Path:
     if db is not None:
         d = db.parent / f"{db.name}.realctl-locks"
     else:
-        import hashlib
-
         h = hashlib.sha256(uri.encode()).hexdigest()[:16]
         d = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "realctl" / "locks" / h
     d.mkdir(parents=True, exist_ok=True)
@@ -148,6 +148,19 @@ def mark_model_training(c, exp_id: str, tags: Mapping[str, str] | None = None) -
             retry(lambda key=key, value=value: c.set_experiment_tag(exp_id, key, value))
 
 
+def artifact_location(tracking_uri: str, name: str) -> str | None:
+    """Where a new experiment's artifacts go: for a sqlite store, ``mlruns/<name>-<hash>`` beside
+    its file, so a store kept outside the work tree (``~/realctl-store/paper.db``) keeps its
+    policies and snapshots with it (MLflow's default is ``./mlruns`` of whichever folder the
+    first run started in); None for a server, whose own artifact root applies."""
+    db = sqlite_path(tracking_uri)
+    if db is None or db.name == ":memory:":
+        return None
+    slug = re.sub(r"[^A-Za-z0-9._-]+", "-", name).strip("-.") or "experiment"
+    digest = hashlib.sha256(name.encode()).hexdigest()[:8]  # "a/b" and "a-b" stay apart
+    return str(db.resolve().parent / "mlruns" / f"{slug}-{digest}")
+
+
 def get_or_create_experiment(c, name: str) -> str:
     exp = c.get_experiment_by_name(name)
     if exp is not None:
@@ -156,7 +169,11 @@ def get_or_create_experiment(c, name: str) -> str:
         mark_model_training(c, exp.experiment_id)
         return exp.experiment_id
     try:
-        exp_id = c.create_experiment(name, tags={EXPERIMENT_KIND_TAG: EXPERIMENT_KIND})
+        exp_id = c.create_experiment(
+            name,
+            artifact_location=artifact_location(c.tracking_uri, name),
+            tags={EXPERIMENT_KIND_TAG: EXPERIMENT_KIND},
+        )
     except Exception:  # created meanwhile by another runner
         exp = c.get_experiment_by_name(name)
         if exp is None:
