@@ -86,6 +86,7 @@ _POSITIVE = {
     "policy_var",
     "adversary_epochs",
     "critic_lr",
+    "ppo_target_kl",
 }
 _FROZENLAKE_CHOICES = (
     "argmax_ties",
@@ -273,6 +274,11 @@ class ContinuousConfig:
     critic_lr: float | None = None
     # Entropy bonus coefficient in the actor loss (pl - coef * entropy).
     entropy_coef: float = 0.0
+    # Not in the thesis: stop an iteration's PPO update early, before the first minibatch step
+    # whose approximate KL from the iteration's starting policy exceeds 1.5 x this (SB3's
+    # target_kl). None: every epoch runs (the thesis). See docs/REPRODUCTION.md, "Pendulum at
+    # the paper scale".
+    ppo_target_kl: float | None = None
 
     def __post_init__(self) -> None:
         _check_common(self)
@@ -303,6 +309,10 @@ class ContinuousConfig:
             raise ConfigError("critic_lr", f"must be a number, got {self.critic_lr!r}")
         if self.entropy_coef < 0:
             raise ConfigError("entropy_coef", f"must be >= 0, got {self.entropy_coef}")
+        if self.ppo_target_kl is not None and (
+            isinstance(self.ppo_target_kl, bool) or not isinstance(self.ppo_target_kl, (int, float))
+        ):
+            raise ConfigError("ppo_target_kl", f"must be a number, got {self.ppo_target_kl!r}")
 
 
 CellConfig = FrozenLakeConfig | ContinuousConfig

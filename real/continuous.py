@@ -193,6 +193,7 @@ def build_agent(
         critic_lr=cfg.critic_lr,
         entropy_coef=cfg.entropy_coef,
         cut_bootstrap=cfg.cut_bootstrap,
+        target_kl=cfg.ppo_target_kl,
     )
     adv = None
     if adversary if adversary is not None else cfg.variant == "real":
@@ -218,9 +219,10 @@ def run_continuous(cfg: ContinuousConfig, sink: MetricsSink, rngs: Rngs) -> None
 
     Logged at step i: eval/return, env/samples, model/loss, reward/loss (last-epoch training
     loss in standardised units: MSE, Gaussian members' NLL), model/disagreement,
-    ppo/policy_loss, ppo/value_loss, ppo/entropy, adversary/choice_k, adversary/loss and
-    adversary/picks_worst(_random) ("real" only; real/diagnostics.py), time/<phase> (when
-    cfg.log_timing).
+    ppo/policy_loss, ppo/value_loss, ppo/entropy, ppo/kl (approximate KL between the policy
+    before and after the iteration's update), ppo/steps (its minibatch steps),
+    adversary/choice_k, adversary/loss and adversary/picks_worst(_random) ("real" only;
+    real/diagnostics.py), time/<phase> (when cfg.log_timing).
     At the end: artifact "policy.pt", a dict of state dicts loadable with weights_only=True.
     """
     dev = resolve_device(cfg.device)
@@ -321,6 +323,8 @@ def run_continuous(cfg: ContinuousConfig, sink: MetricsSink, rngs: Rngs) -> None
                     "ppo/policy_loss": losses["policy_loss"],
                     "ppo/value_loss": losses["value_loss"],
                     "ppo/entropy": losses["entropy"],
+                    "ppo/kl": losses["kl"],
+                    "ppo/steps": losses["steps"],
                 }
             )
             if cfg.log_timing:

@@ -148,6 +148,7 @@ ADDED_FIELDS: dict[str, dict[str, Any]] = {
         "prelu": (),
         "critic_lr": None,
         "entropy_coef": 0.0,
+        "ppo_target_kl": None,
     },
 }
 DEVICES = ("cpu", "cuda", "auto")

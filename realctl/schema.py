@@ -46,6 +46,8 @@ CONTINUOUS_METRICS = (
     "ppo/policy_loss",
     "ppo/value_loss",
     "ppo/entropy",
+    "ppo/kl",
+    "ppo/steps",
     "model/disagreement",
 )
 # Logged by both families (real/diagnostics.py): disagreement always, the two rates REAL only.

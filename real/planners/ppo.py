@@ -141,6 +141,13 @@ class Policy(nn.Module):
         return self._gauss_logp(out, action), ent
 
 
+def approx_kl(log_ratio: torch.Tensor) -> float:
+    """KL(old || new) from log(new / old) at actions drawn from old, (N,) -> float: the
+    low-variance, never-negative estimator mean((r - 1) - log r) (Schulman's k3)."""
+    with torch.no_grad():
+        return float((torch.expm1(log_ratio) - log_ratio).mean())
+
+
 @dataclass
 class Rollouts:
     """A batch of imagined (or real) transitions laid out time-major.
@@ -246,6 +253,7 @@ class PPO:
         critic_lr: float | None = None,
         entropy_coef: float = 0.0,
         cut_bootstrap: str = "next_value",
+        target_kl: float | None = None,
     ) -> None:
         self.policy = Policy(
             obs_dim,
@@ -270,6 +278,7 @@ class PPO:
             ]
         self.opt = torch.optim.Adam(groups, lr=lr)
         self.entropy_coef, self.cut_bootstrap = entropy_coef, cut_bootstrap
+        self.target_kl = target_kl
         self.clip, self.epochs, self.minibatch = clip, epochs, minibatch
         self.gamma, self.lam, self.gen, self.device = gamma, lam, generator, device
         self.ret_stat = RunningStat()
@@ -299,9 +308,13 @@ class PPO:
     def update(
         self, b: Rollouts, adv: torch.Tensor | None = None, ret: torch.Tensor | None = None
     ) -> dict[str, float]:
-        """`epochs` passes of clipped-PPO minibatch steps over `b`.
+        """`epochs` passes of clipped-PPO minibatch steps over `b`, stopped early (with
+        `target_kl`) before the first step whose minibatch's approximate KL from the batch's
+        policy exceeds 1.5 x target_kl.
 
-        Returns mean policy loss, value loss (standardised units), entropy of the last epoch.
+        Returns the mean policy loss, value loss (standardised units) and entropy of the last
+        epoch run; `kl`, the approximate KL(old || new) between the policy that collected `b`
+        and the updated one, over all of `b`; `steps`, the minibatch steps taken.
         """
         if adv is None or ret is None:
             adv, ret = self.advantages(b)
@@ -317,23 +330,40 @@ class PPO:
         mb = min(self.minibatch, n)
         n_mb = n // mb  # drop the ragged tail: every step sees a full minibatch
         sums = torch.zeros(3, device=obs.device)
-        for epoch in range(self.epochs):
+        count, steps, stop = 0, 0, False
+        for _epoch in range(self.epochs):
             perm = torch.randperm(n, generator=self.gen).to(obs.device)
-            last = epoch == self.epochs - 1
+            sums.zero_()
+            count = 0
             for i in range(n_mb):
                 idx = perm[i * mb : (i + 1) * mb]
                 logp, ent = self.policy.log_prob_entropy(obs[idx], act[idx])
-                ratio = torch.exp(logp - old_logp[idx])
+                log_ratio = logp - old_logp[idx]
+                ratio = torch.exp(log_ratio)
                 a = adv[idx]
                 pl = -torch.min(ratio * a, ratio.clamp(1 - self.clip, 1 + self.clip) * a).mean()
                 vl = (self._v_norm(obs[idx]) - ret_n[idx]).pow(2).mean()
+                sums += torch.stack([pl.detach(), vl.detach(), ent.mean().detach()])
+                count += 1
+                if self.target_kl is not None and approx_kl(log_ratio) > 1.5 * self.target_kl:
+                    stop = True
+                    break
                 loss = pl + 0.5 * vl
                 if self.entropy_coef:  # the authors' bonus (released code: 0.01)
                     loss = loss - self.entropy_coef * ent.mean()
                 self.opt.zero_grad(set_to_none=True)
                 loss.backward()
                 self.opt.step()
-                if last:
-                    sums += torch.stack([pl.detach(), vl.detach(), ent.mean().detach()])
-        s = (sums / n_mb).tolist()
-        return {"policy_loss": s[0], "value_loss": s[1], "entropy": s[2]}
+                steps += 1
+            if stop:
+                break
+        s = (sums / max(count, 1)).tolist()
+        with torch.no_grad():
+            kl = approx_kl(self.policy.log_prob_entropy(obs, act)[0] - old_logp)
+        return {
+            "policy_loss": s[0],
+            "value_loss": s[1],
+            "entropy": s[2],
+            "kl": kl,
+            "steps": float(steps),
+        }

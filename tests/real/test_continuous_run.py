@@ -29,6 +29,8 @@ KEYS = {
     "ppo/policy_loss",
     "ppo/value_loss",
     "ppo/entropy",
+    "ppo/kl",
+    "ppo/steps",
     "model/disagreement",
 }
 ADVERSARY_KEYS = {"adversary/picks_worst", "adversary/picks_worst_random"}
@@ -92,3 +94,13 @@ def test_gaussian_and_bootstrap_members_run_and_are_seeded(env: str) -> None:
     baseline = _run(seed=5, env=env, model="gaussian", variant="mean", log_timing=False)
     assert "model/disagreement" in baseline.metrics
     assert not any(k.startswith("adversary/") for k in baseline.metrics)
+
+
+def test_ppo_target_kl_cuts_each_iterations_update() -> None:
+    # the full update: 5 epochs of 1000 // 1000 minibatches; a tiny target stops it after the
+    # first step (before it, the policy is the batch's own: KL 0)
+    full = _run(env="pendulum")
+    cut = _run(env="pendulum", ppo_target_kl=1e-9)
+    assert full.curve("ppo/steps") == [5.0, 5.0]
+    assert cut.curve("ppo/steps") == [1.0, 1.0]
+    assert all(k >= 0 for k in cut.curve("ppo/kl") + full.curve("ppo/kl"))

@@ -61,6 +61,8 @@ def test_defaults_are_the_neutral_values() -> None:
         ({"prelu": ("critic", "critic")}, "prelu[1]"),
         ({"critic_lr": 0.0}, "critic_lr"),
         ({"entropy_coef": -0.01}, "entropy_coef"),
+        ({"ppo_target_kl": 0.0}, "ppo_target_kl"),
+        ({"ppo_target_kl": "0.02"}, "ppo_target_kl"),
     ],
 )
 def test_bad_value_names_the_field(kw: dict, field: str) -> None:

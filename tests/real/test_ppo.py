@@ -1,4 +1,5 @@
-"""PPO: distributions, GAE, and learning CartPole on its true dynamics in a few iterations."""
+"""PPO: distributions, GAE, the update's KL and its target_kl stop, and learning CartPole on
+its true dynamics in a few iterations."""
 
 import math
 
@@ -6,7 +7,7 @@ import torch
 
 from real.continuous_envs import cartpole_step, evaluate, sample_reset
 from real.model_env import imagine
-from real.planners.ppo import PPO, Policy, RunningStat, gae
+from real.planners.ppo import PPO, Policy, Rollouts, RunningStat, gae
 
 torch.set_num_threads(1)
 
@@ -92,3 +93,66 @@ def test_ppo_learns_cartpole_on_true_dynamics() -> None:
         ppo.update(im.rollouts)
         scores.append(float(evaluate("cartpole", lambda o: ppo.act(o)[0], 20, seed=it).mean()))
     assert scores[0] < 100 and max(scores[-3:]) >= 300, scores
+
+
+def _gauss_ppo(**kw) -> PPO:
+    base = dict(
+        policy_hidden=(16,),
+        critic_hidden=(16,),
+        var=0.5,
+        lr=3e-3,
+        clip=0.2,
+        epochs=10,
+        minibatch=64,
+        gamma=0.99,
+        lam=0.95,
+        generator=torch.Generator().manual_seed(3),
+    )
+    return PPO(3, None, 1, **{**base, **kw})  # type: ignore[arg-type]
+
+
+def _gauss_batch(ppo: PPO, t: int = 16, b: int = 32) -> Rollouts:
+    g = torch.Generator().manual_seed(4)
+    obs = torch.randn(t, b, 3, generator=g)
+    with torch.no_grad():
+        act, logp = ppo.act(obs.reshape(-1, 3))
+    trunc = torch.zeros(t, b, dtype=torch.bool)
+    trunc[-1] = True
+    # reward favours large actions: a strong, consistent push on the policy's mean
+    return Rollouts(
+        obs,
+        act.reshape(t, b, 1),
+        logp.reshape(t, b),
+        act.reshape(t, b),
+        torch.randn(t, b, 3, generator=g),
+        torch.zeros(t, b, dtype=torch.bool),
+        trunc,
+    )
+
+
+def test_update_reports_the_kl_it_moved_the_policy_by() -> None:
+    ppo = _gauss_ppo()
+    b = _gauss_batch(ppo)
+    obs = b.obs.reshape(-1, 3)
+    with torch.no_grad():
+        mu0 = ppo.policy(obs)
+    out = ppo.update(b)
+    with torch.no_grad():
+        mu1 = ppo.policy(obs)
+    # fixed-variance Gaussians: KL(old || new) = |mu1 - mu0|^2 / (2 var), per row
+    exact = float(((mu1 - mu0) ** 2).sum(-1).mean() / (2 * 0.5))
+    assert out["steps"] == 10 * (16 * 32 // 64)
+    assert exact > 0.005  # the update moved the policy
+    assert abs(out["kl"] - exact) < 0.25 * exact  # a sample estimate of the exact KL
+
+
+def test_target_kl_stops_the_update_early() -> None:
+    free = _gauss_ppo()
+    capped = _gauss_ppo(target_kl=0.003)
+    b_free, b_capped = _gauss_batch(free), _gauss_batch(capped)
+    assert torch.equal(b_free.action, b_capped.action)  # the same start, the same batch
+    out_free, out_capped = free.update(b_free), capped.update(b_capped)
+    assert out_free["steps"] == 80
+    assert 1 <= out_capped["steps"] < 20
+    assert out_capped["kl"] < 3 * 0.003 < out_free["kl"]  # stopped near 1.5 x target
+    assert all(math.isfinite(v) for v in out_capped.values())

@@ -15,7 +15,7 @@ ROOT = Path(__file__).resolve().parents[2]
 # code's separate actor/critic rates and entropy bonus; model_action only acts on Pendulum.
 EARLIER_COMMIT = {"critic_lr", "entropy_coef"}
 NEUTRAL = ADDED_FIELDS["continuous"]
-SWITCHES = set(NEUTRAL) - {"precision", "model", "bootstrap"}  # those two: beyond the thesis
+SWITCHES = set(NEUTRAL) - {"precision", "model", "bootstrap", "ppo_target_kl"}  # beyond the thesis
 
 
 @pytest.fixture(scope="module")
@@ -53,6 +53,7 @@ def test_authors_profile_turns_every_continuous_switch(exps, grid: str, profile:
         ("pendulum", 'prelu = ["dynamics"]', "grids.cp.params.prelu[0]", "must be one of"),
         ("pendulum", "critic_lr = 0", "grids.cp.params.critic_lr", "must be > 0"),
         ("pendulum", "entropy_coef = -0.1", "grids.cp.params.entropy_coef", "must be >= 0"),
+        ("pendulum", "ppo_target_kl = 0", "grids.cp.params.ppo_target_kl", "must be > 0"),
         ("pendulum", 'cut_bootstrap = "next"', "grids.cp.params.cut_bootstrap", "must be one of"),
         ("pendulum", "l2_inputs = 1", "grids.cp.params.l2_inputs", "must be true or false"),
         ("cartpole", 'model_action = "raw"', "grids.cp.params.model_action", "pendulum only"),
