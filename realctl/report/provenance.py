@@ -23,6 +23,7 @@ from collections.abc import Iterable, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 
 from realctl.report.collect import Curve, ReportError, curves_in, select_curve
@@ -145,17 +146,39 @@ def code_version_warning(records: pd.DataFrame, run_ids: Iterable[str]) -> str |
     return f"runs come from {len(counts)} code versions: {parts}"
 
 
+def nonfinite_warning(df: pd.DataFrame) -> str | None:
+    """One line naming each curve's seeds with a NaN or infinite value in ``df`` (a run that
+    diverged) and the first such step; else None. Means and bands over seeds skip those points,
+    and `summary` leaves such a seed out, so a report must say so."""
+    values = df["value"].to_numpy(dtype=float)
+    bad = df.loc[~np.isfinite(values)]
+    if bad.empty:
+        return None
+    parts = []
+    for curve in curves_in(bad):
+        rows = bad[select_curve(bad, curve)]
+        seeds = rows.groupby("seed")["step"].min()
+        where = ", ".join(f"seed {s} from step {st}" for s, st in seeds.items())
+        parts.append(f"{curve_label(*curve)}: {where}")
+    return (
+        "non-finite values (diverged runs; the means and bands skip them, the summary leaves "
+        "the seed out): " + "; ".join(parts)
+    )
+
+
 def audit(
     df: pd.DataFrame, records: pd.DataFrame, curves: Sequence[Curve] | None = None
 ) -> tuple[dict[Curve, list[str]], str | None]:
     """Check the curves drawn from ``df`` (tidy frame, already filtered to the metric used).
 
-    Returns (run ids per curve, code-version warning or None); raises `MixedConfigError`.
+    Returns (run ids per curve, warning or None: mixed code versions and non-finite values,
+    `; `-joined); raises `MixedConfigError`.
     """
     by_curve = curve_runs(df, curves)
     check_one_config(records, by_curve)
     ids = sorted({r for rs in by_curve.values() for r in rs})
-    return by_curve, code_version_warning(records, ids)
+    warnings = [w for w in (code_version_warning(records, ids), nonfinite_warning(df)) if w]
+    return by_curve, "; ".join(warnings) if warnings else None
 
 
 def build(

@@ -56,14 +56,16 @@ def _stats_of(res: Results) -> list[str]:
 
 
 def per_seed(res: Results, curve: Curve, stat: str) -> pd.Series:
-    """seed -> `stat` of one curve (duplicate runs of a seed averaged)."""
+    """seed -> `stat` of one curve (duplicate runs of a seed averaged). A seed whose policy
+    gives a non-finite value (its run diverged) is left out, as `summary` leaves it out."""
     rows = res.runs[select_curve(res.runs, curve)]
-    return rows.groupby("seed")[stat].mean().sort_index()
+    v = rows.groupby("seed")[stat].mean().sort_index()
+    return v[np.isfinite(v.to_numpy(dtype=float))]
 
 
 def table(res: Results) -> pd.DataFrame:
-    """One row per instance: grid, variant, eps, label, n_seeds, n_points, then <stat>_mean and
-    <stat>_sd (std over seeds, ddof=1; NaN with one seed) for every statistic."""
+    """One row per instance: grid, variant, eps, label, n_seeds (with finite results), n_points,
+    then <stat>_mean and <stat>_sd (std over seeds, ddof=1; NaN with one seed) per statistic."""
     rows = []
     for curve in curves_in(res.runs):
         row = {
@@ -73,7 +75,7 @@ def table(res: Results) -> pd.DataFrame:
             "label": curve_label(*curve),
         }
         sel = res.runs[select_curve(res.runs, curve)]
-        row["n_seeds"] = int(sel["seed"].nunique())
+        row["n_seeds"] = len(per_seed(res, curve, "nominal"))
         row["n_points"] = int(sel["n_points"].max())
         for stat in _stats_of(res):
             v = per_seed(res, curve, stat).to_numpy(dtype=float)

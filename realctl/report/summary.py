@@ -6,6 +6,8 @@ own eval/return points in step order:
 - AUC = mean of all n points (area under the curve / number of points, in return units).
 Then mean over seeds and the band of the report (`BANDS`): std (ddof=1), sem = std/sqrt(n), or
 ci95 = t(0.975, n-1) * sem; the table shows ``mean ± half-width``. One seed: no band (NaN).
+A seed with a NaN or infinite point (a run that diverged) is left out, and not counted in
+``n_seeds``; `provenance.nonfinite_warning` names it.
 """
 
 from __future__ import annotations
@@ -59,6 +61,8 @@ def per_seed_stats(rows: pd.DataFrame, final_fraction: float) -> pd.DataFrame:
     for seed, g in per.groupby("seed"):
         v = g.sort_values("step")["value"].to_numpy(dtype=float)
         k = max(1, math.ceil(final_fraction * len(v)))
+        if not np.isfinite(v).all():  # a diverged run: no final or AUC (the report warns)
+            continue
         out.append({"seed": seed, "final": v[-k:].mean(), "auc": v.mean(), "n_points": len(v)})
     return pd.DataFrame(out, columns=["seed", "final", "auc", "n_points"])
 

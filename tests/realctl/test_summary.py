@@ -128,6 +128,37 @@ def test_summarize_averages_duplicate_runs_of_a_seed_and_uses_the_last_10_percen
     assert "| g | REAL ε=0.3 | 1 | 20 |" in sm.markdown_table(one)
 
 
+def _diverged_rows() -> list[dict]:
+    """REAL eps=0.3, seeds 0-2, 10 points; seed 1 diverges (NaN) from step 6."""
+    return [
+        {
+            "variant": "real",
+            "eps": 0.3,
+            "seed": s,
+            "metric": "eval/return",
+            "step": t,
+            "value": math.nan if (s == 1 and t >= 6) else float(t + s),
+            "run_id": f"r{s}",
+        }
+        for s in (0, 1, 2)
+        for t in range(10)
+    ]
+
+
+def test_summarize_leaves_out_a_diverged_seed_and_the_audit_names_it():
+    from realctl.report import provenance
+
+    df = pd.DataFrame(_diverged_rows())
+    (r,) = sm.summarize({"g": df}).itertuples()
+    assert r.n_seeds == 2  # seeds 0 and 2; seed 1 has no final return
+    assert r.final_mean == pytest.approx((9 + 11) / 2)
+    assert r.final_half == pytest.approx(np.std([9, 11], ddof=1))
+    line = provenance.nonfinite_warning(df)
+    assert line is not None and "REAL ε=0.3: seed 1 from step 6" in line
+    assert "\n" not in line
+    assert provenance.nonfinite_warning(df[df["seed"] != 1]) is None
+
+
 def test_cli_summary_sidecar_names_the_runs_of_every_grid(store, tmp_path):
     """The table spans the grids, so its provenance lists every grid's runs (curve keys such as
     REAL eps=0 recur across grids and must not hide one grid's runs behind another's)."""
