@@ -187,8 +187,11 @@ class Result:
 
 
 def per_seed(df: pd.DataFrame, metric: str, curve: Curve) -> pd.DataFrame:
-    """seed x step table of ``metric`` for one curve (duplicate runs of a seed averaged)."""
+    """seed x step table of ``metric`` for one curve (duplicate runs of a seed averaged). A seed
+    with a NaN or infinite value (a diverged run) is left out, as `summary` leaves it out."""
     sub = df[(df["metric"] == metric) & select_curve(df, curve)]
+    bad = sub.loc[~np.isfinite(sub["value"].to_numpy(dtype=float)), "seed"].unique()
+    sub = sub[~sub["seed"].isin(bad)]
     if sub.empty:
         return pd.DataFrame()
     return sub.groupby(["seed", "step"])["value"].mean().unstack("step").sort_index(axis=1)

@@ -149,7 +149,8 @@ def code_version_warning(records: pd.DataFrame, run_ids: Iterable[str]) -> str |
 def nonfinite_warning(df: pd.DataFrame) -> str | None:
     """One line naming each curve's seeds with a NaN or infinite value in ``df`` (a run that
     diverged) and the first such step; else None. Means and bands over seeds skip those points,
-    and `summary` leaves such a seed out, so a report must say so."""
+    and `summary`, `claims` and the robustness report leave such a seed out, so a report must
+    say so."""
     values = df["value"].to_numpy(dtype=float)
     bad = df.loc[~np.isfinite(values)]
     if bad.empty:
@@ -161,8 +162,8 @@ def nonfinite_warning(df: pd.DataFrame) -> str | None:
         where = ", ".join(f"seed {s} from step {st}" for s, st in seeds.items())
         parts.append(f"{curve_label(*curve)}: {where}")
     return (
-        "non-finite values (diverged runs; the means and bands skip them, the summary leaves "
-        "the seed out): " + "; ".join(parts)
+        "non-finite values (diverged runs: the curves skip those points; the summary, claims "
+        "and robustness leave the seed out): " + "; ".join(parts)
     )
 
 

@@ -63,6 +63,18 @@ def test_clearly_better_holds_and_effect_is_the_early_auc_difference():
     assert (r.resamples, r.rng_seed) == (2000, 0)
 
 
+def test_a_diverged_seed_is_left_out_and_the_window_keeps_every_point():
+    # REAL seed 2 turns NaN from step 3000: it is left out (5 seeds vs 6, unpaired), and the
+    # window is still the first 10 of the 40 points, not a quarter of the 30 before the NaN
+    def diverging(s, t):
+        return math.nan if (s == 2 and t >= 3000) else rising(s, t) + 0.2
+
+    r = cl.check_beats(frame({("real", 0.0): diverging, ("mean", None): rising}), FL_EPS0, FAST)
+    assert (r.k, r.first_step, r.last_step) == (10, 0.0, 900.0)
+    assert not r.paired and r.n_seeds == "5 vs 6"
+    assert r.effect == pytest.approx(0.2, abs=0.02) and r.verdict == cl.HOLDS
+
+
 def test_identical_is_not_shown_and_worse_is_contradicted():
     same = frame({("real", 0.0): rising, ("mean", None): rising})
     r = cl.check_beats(same, FL_EPS0, FAST)
