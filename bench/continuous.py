@@ -17,7 +17,7 @@ import torch
 from harness import BF16_SPEEDUP_TARGET, PHASES, TARGETS, interleave, loadavg, paper_cell, timed
 from workers import run_worker, worker_summary
 
-from real.config import PRECISIONS, ContinuousConfig
+from real.config import MATMUL_PRECISIONS, ContinuousConfig
 from real.rng import Rngs
 from real.sink import MemorySink
 
@@ -127,7 +127,7 @@ def bench_continuous(env: str, tiny: bool, worker_tmp: Path | None) -> dict[str,
     t_warm, _ = timed(lambda: fitter.fit(obs[:k1], act[:k1], nxt[:k1], rew[:k1]))
     t_warm2 = timed(lambda: fitter.fit(obs, act, nxt, rew))[0] if not tiny else math.nan
     fitter_raw = make_fitter(fitter, prec)
-    fitters = {p: make_fitter(fitter, p) for p in PRECISIONS}
+    fitters = {p: make_fitter(fitter, p) for p in MATMUL_PRECISIONS}
     for f in (fitter, fitter_raw, *fitters.values()):
         f.epochs = ep_b
     steps = -(-n // b) * ep_b
@@ -143,7 +143,7 @@ def bench_continuous(env: str, tiny: bool, worker_tmp: Path | None) -> dict[str,
             gen,
             precision=p,
         )
-        for p in PRECISIONS
+        for p in MATMUL_PRECISIONS
     }
     for bare_p in bares.values():
         bare_p(2)  # warm-up (Adam state, allocator, oneDNN primitives)
@@ -179,7 +179,7 @@ def bench_continuous(env: str, tiny: bool, worker_tmp: Path | None) -> dict[str,
             "bound_s": med[f"bare_{p}"] * scale_ep * full,
             "fraction_of_bound": of_bound(med[f"fit_{p}"], med[f"bare_{p}"]),
         }
-        for p in PRECISIONS
+        for p in MATMUL_PRECISIONS
     }
     speedup = med["fit_fp32"] / med["fit_bf16"]
     refs["model_fit"] = {

@@ -15,8 +15,10 @@ from typing import Literal
 Variant = Literal["real", "mean"]
 VARIANTS: tuple[str, ...] = ("real", "mean")
 
-# Matrix-product precisions of the continuous model fit (real/models/precision.py).
-PRECISIONS: tuple[str, ...] = ("fp32", "bf16")
+# Matrix-product precisions of the continuous model fit (real/models/precision.py), and what a
+# config may ask for: "auto" lets the machine running the cell choose (precision.resolve).
+MATMUL_PRECISIONS: tuple[str, ...] = ("fp32", "bf16")
+PRECISIONS: tuple[str, ...] = ("auto", *MATMUL_PRECISIONS)
 
 THESIS_MAP: tuple[str, ...] = ("SFFF", "FFHF", "FFFF", "FHFG")
 MODELS: tuple[str, ...] = ("deterministic", "gaussian")  # ContinuousConfig.model
@@ -95,6 +97,7 @@ _FROZENLAKE_CHOICES = (
     "model_shuffle",
     "adversary_bootstrap",
     "learned_eval_start",
+    "numerics",
 )
 
 
@@ -179,6 +182,12 @@ class FrozenLakeConfig:
     # Learned-env evaluation episodes start from S ("start") or, like imagination, from a buffer
     # state with probability delta ("buffer", the authors' model-env reset).
     learned_eval_start: Literal["start", "buffer"] = "start"
+    # Floating-point kernels the cell's process runs: "portable" (the same numbers on every x86
+    # CPU with AVX2: torch's AVX2 kernels, MKL's COMPATIBLE branch; set by the tool when it
+    # starts the process, realctl/execution/numerics.py) or "native" (each library's fastest
+    # kernels for this CPU, whose sums differ in order by CPU kind; the learning amplifies that,
+    # so the curves differ between an AVX-512 Intel and an AVX2 AMD). Not in the thesis.
+    numerics: Literal["portable", "native"] = "portable"
 
     def __post_init__(self) -> None:
         _check_common(self)
@@ -235,10 +244,12 @@ class ContinuousConfig:
     model_residual: bool = True
     imagine_parallel: int = 0  # imagined rollouts stepped together; 0 = imagined_steps // horizon
     log_timing: bool = True  # log time/<phase> seconds each iteration
-    # Matrix products of the model fit: "fp32", or "bf16" (bf16 products on the CPU's AMX /
+    # Matrix products of the model fit: "fp32", "bf16" (bf16 products on the CPU's AMX /
     # AVX-512 BF16 units or a GPU's tensor cores; fp32 master weights, Adam state, losses and
-    # normalisers). Part of the cell: runs of the two never share a curve.
-    precision: str = "fp32"
+    # normalisers) or "auto": bf16 where the device has native bf16 units and the env's bf16
+    # fit was shown equivalent (CartPole), else fp32 (real/models/precision.py). Like `device`,
+    # where a cell runs, not what it is: the precision used is recorded on the run.
+    precision: str = "auto"
     # Not in the thesis (its future work): "gaussian" members predict a mean and a log-variance
     # per state dim (PETS-style, real/models/gaussian.py) and imagination samples s' from the
     # chosen member; "deterministic" is the thesis's MSE ensemble.

@@ -34,6 +34,7 @@ from real.diagnostics import continuous_picks_worst, ensemble_disagreement, subs
 from real.model_env import StartSampler, ensemble_step, imagine
 from real.models.deterministic import DeterministicEnsemble, ModelFitter, RewardNet
 from real.models.gaussian import GaussianEnsemble
+from real.models.precision import resolve as resolve_precision
 from real.planners.ppo import PPO
 from real.rng import Rngs
 from real.sink import MetricsSink
@@ -222,7 +223,9 @@ def run_continuous(cfg: ContinuousConfig, sink: MetricsSink, rngs: Rngs) -> None
     ppo/policy_loss, ppo/value_loss, ppo/entropy, ppo/kl (approximate KL between the policy
     before and after the iteration's update), ppo/steps (its minibatch steps),
     adversary/choice_k, adversary/loss and adversary/picks_worst(_random) ("real" only;
-    real/diagnostics.py), time/<phase> (when cfg.log_timing).
+    real/diagnostics.py), time/<phase> (when cfg.log_timing). `cfg.precision` "auto" is
+    resolved for this machine (real.models.precision.resolve); a caller that records it
+    resolves it the same way first.
     At the end: artifact "policy.pt", a dict of state dicts loadable with weights_only=True.
     """
     dev = resolve_device(cfg.device)
@@ -241,7 +244,7 @@ def run_continuous(cfg: ContinuousConfig, sink: MetricsSink, rngs: Rngs) -> None
         cfg.model_epochs,
         cfg.model_batch,
         gen,
-        precision=cfg.precision,  # type: ignore[arg-type]
+        precision=resolve_precision(cfg.precision, cfg.env, dev),
         bootstrap=cfg.bootstrap,
         shuffle=cfg.model_shuffle,
     )

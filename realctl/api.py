@@ -97,6 +97,40 @@ def cuda_problem(cells: list[Cell], source: str) -> str | None:
     )
 
 
+def emulated_bf16_warning(cells: list[Cell], source: str) -> str | None:
+    """One line when cells ask for ``precision = "bf16"`` on a device without native bf16
+    matrix units (where torch emulates bf16), with the slowdown measured here; else None.
+
+    A warning, not a refusal: bf16 asked for by name is a deliberate choice (e.g. to rerun a
+    bf16 grid bit for bit), but the user should know its price before the first cell. "auto"
+    never picks emulated bf16. ``source`` names where the precision came from.
+    """
+    from real.models import precision as prec
+
+    devices = {
+        getattr(c.config, "device", "cpu")
+        for c in cells
+        if getattr(c.config, "precision", "fp32") == "bf16"
+    }
+    for dev in sorted(devices):
+        where = "cpu" if dev == "auto" and not _cuda() else ("cuda" if dev == "auto" else dev)
+        if prec.bf16_matmul_supported(where):
+            continue
+        cpu = f" ({prec.cpu_capability()})" if where == "cpu" else ""
+        return (
+            f'warning: {source} = "bf16" on {where}{cpu}, which has no native bf16 matrix '
+            f"units: a bf16 product measured {prec.bf16_slowdown(where):.1f}x the time of fp32 "
+            "here; --precision auto (or fp32) runs these cells at the fastest precision"
+        )
+    return None
+
+
+def _cuda() -> bool:
+    import torch
+
+    return torch.cuda.is_available()
+
+
 def run_grid(
     cells: list[Cell],
     opts: RunOptions,

@@ -51,9 +51,14 @@ SWEEP_MODES = ("product", "ablation")
 BASELINES = ("mean",)
 # Fields that the grid sets itself, per cell: never from [params].
 CELL_FIELDS = ("variant", "eps")
-# Where a cell runs, not what it computes: left out of the cell hash, so a grid started on the
-# CPU is resumed, not restarted, with --device cuda (the value is still stored as a param).
-EXECUTION_FIELDS = ("device",)
+# Where and how fast a cell runs, not what it is: left out of the cell hash, so a grid started
+# on the CPU is resumed, not restarted, with --device cuda, and one started on a CPU with bf16
+# units (precision "auto" -> bf16 on CartPole) resumes on one without (-> fp32). The value asked
+# for is stored as a param; the precision used, as the run's realctl.precision tag.
+EXECUTION_FIELDS = ("device", "precision")
+# Before precision became an execution field, a cell holding precision "bf16" hashed with it;
+# such stored runs are found under `Cell.legacy_keys` (fp32 cells hashed as they do now).
+LEGACY_HASHED = {"continuous": {"precision": "bf16"}}
 # Config fields as they were when CELL_SCHEMA 1 was set. A field added since is listed in
 # ADDED_FIELDS with the value that gives the behaviour from before it existed; a cell holding
 # that value hashes as if the field did not exist, so runs stored before it stay valid and a
@@ -133,9 +138,10 @@ ADDED_FIELDS: dict[str, dict[str, Any]] = {
         "model_shuffle": "epoch",
         "adversary_bootstrap": "next_action",
         "learned_eval_start": "start",
+        "numerics": "native",
     },
+    # (precision, added later too, is an execution field: never hashed, see EXECUTION_FIELDS.)
     "continuous": {
-        "precision": "fp32",
         "model": "deterministic",
         "bootstrap": False,
         "l2_inputs": False,
@@ -181,12 +187,29 @@ class Cell:
 
     @property
     def key(self) -> str:
-        """Hash of the resolved cell: env, seed and every config field (the realctl.cell tag)."""
+        """Hash of the resolved cell: env, seed and every config field but the execution
+        fields (the realctl.cell tag)."""
+        return self._hash(hashed_fields(self.env, self.config))
+
+    @property
+    def legacy_keys(self) -> tuple[str, ...]:
+        """Keys that runs of this cell stored by older code carry (`LEGACY_HASHED`): the runner
+        and `status` count a run under any of them as this cell's."""
+        extra = LEGACY_HASHED.get(_family(self.env), {})
+        if not extra:
+            return ()
+        return (self._hash({**hashed_fields(self.env, self.config), **extra}),)
+
+    @property
+    def keys(self) -> tuple[str, ...]:
+        return (self.key, *self.legacy_keys)
+
+    def _hash(self, fields: dict[str, Any]) -> str:
         payload = {
             "schema": CELL_SCHEMA,
             "env": self.env,
             "seed": self.seed,
-            "config": _jsonable(hashed_fields(self.env, self.config)),
+            "config": _jsonable(fields),
         }
         blob = json.dumps(payload, sort_keys=True).encode()
         return hashlib.sha256(blob).hexdigest()[:16]
@@ -324,12 +347,14 @@ class Experiments:
         seeds: tuple[int, ...] | None = None,
         variants: tuple[str, ...] | None = None,
         device: str | None = None,
+        precision: str | None = None,
     ) -> list[Cell]:
         """Expand a grid into cells: real x eps x seed, then each baseline x seed.
 
         `eps`, `seeds` and `variants` narrow (or, for eps and seeds, replace) the grid's lists,
         as the CLI's --eps, --seeds and --variants do; `device` (cpu, cuda, auto) sets where
-        the cells of envs with a torch device (cartpole, pendulum) run.
+        the cells of envs with a torch device (cartpole, pendulum) run, and `precision` (auto,
+        fp32, bf16) their model fit's matrix precision, over the file's value.
         """
         g = self.grid(name, profile)
         eps_list = g.eps if eps is None else eps
@@ -356,8 +381,11 @@ class Experiments:
                     fields.update(combo)
                     if g.env in ("cartpole", "pendulum"):
                         fields["env"] = g.env
-                    if device is not None and "device" in {f.name for f in dataclasses.fields(cls)}:
+                    names = {f.name for f in dataclasses.fields(cls)}
+                    if device is not None and "device" in names:
                         fields["device"] = device
+                    if precision is not None and "precision" in names:
+                        fields["precision"] = precision
                     try:
                         config = cls(**fields)
                     except ConfigError as err:

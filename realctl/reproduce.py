@@ -343,6 +343,7 @@ def report_all(
             .value_counts()
             .to_dict(),
             settings=grid_settings(d.records),
+            machines=provenance.machine_counts(d.records, d.records["run_id"]),
         )
         for g, d in data.items()
     ]

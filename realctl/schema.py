@@ -33,6 +33,15 @@ TAG_EXPECTED_POINTS = "realctl.expected_points"  # points of eval/return a finis
 # The swept fields of a cell of a grid with a [sweep] (absent otherwise): a JSON object
 # {field: value as in the params}, in the grid's sweep order.
 TAG_SWEEP = "realctl.sweep"
+# Set by the worker, from the machine that ran the cell: the model fit's matrix precision
+# ("fp32" / "bf16", the config's "auto" resolved there), torch's CPU capability ("AVX2",
+# "AVX512", ...) and whether that CPU has native bf16 matrix units ("yes" / "no").
+TAG_PRECISION = "realctl.precision"
+TAG_CPU = "realctl.cpu"
+TAG_BF16_UNITS = "realctl.bf16_units"
+# FrozenLake: "portable" (kernels giving the same numbers on every x86 CPU kind) or "native
+# (torch AVX512, MKL AUTO)" (realctl/execution/numerics.py).
+TAG_NUMERICS = "realctl.numerics"
 
 EPS_NONE = "none"
 

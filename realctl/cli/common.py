@@ -50,6 +50,38 @@ JobsOpt = Annotated[
     ),
 ]
 
+# Kept in step with real.config.PRECISIONS (a test checks): importing real.config here would
+# cost nothing, but the CLI's start-up imports stay minimal by rule.
+PRECISION_CHOICES = ("auto", "fp32", "bf16")
+PrecisionOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--precision",
+        help="Model-fit matrix precision of cartpole/pendulum cells: auto (bf16 where the CPU "
+        "has native bf16 units and the env's bf16 fit was shown equivalent, else fp32), fp32 "
+        "or bf16 (default: the toml's, auto).",
+        show_default=False,
+    ),
+]
+
+
+def check_precision(value: str | None) -> None:
+    """A GridError naming --precision unless it is None or one of PRECISION_CHOICES."""
+    from realctl.grid import GridError
+
+    if value is not None and value not in PRECISION_CHOICES:
+        choices = ", ".join(PRECISION_CHOICES)
+        raise GridError("", "--precision", f"must be one of {choices}, got {value!r}")
+
+
+def precision_source(exps, grid: str, profile: str, flag: str | None) -> str:
+    """Where a grid's precision comes from, as a warning names it: the flag or the toml key."""
+    if flag is not None:
+        return "--precision"
+    if "precision" in exps.profiles.get(profile, {}).get(grid, {}).get("params", {}):
+        return f"profiles.{profile}.{grid}.params.precision"
+    return f"grids.{grid}.params.precision"
+
 
 class Band(StrEnum):
     std = "std"

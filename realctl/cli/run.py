@@ -11,9 +11,12 @@ from realctl.cli.common import (
     DEFAULT_PROFILE,
     ConfigOpt,
     JobsOpt,
+    PrecisionOpt,
     ProfileOpt,
     TrackingOpt,
+    check_precision,
     fail,
+    precision_source,
     resolve_tracking_uri,
 )
 from realctl.grid import GridError, load, parse_eps_list, parse_seeds
@@ -42,6 +45,7 @@ def run(
         str | None,
         typer.Option(help="cpu, cuda or auto: where cartpole/pendulum cells run (default: cpu)."),
     ] = None,
+    precision: PrecisionOpt = None,
     backend: Annotated[
         str, typer.Option(help="local: worker processes here; ray: tasks on a Ray cluster.")
     ] = "local",
@@ -60,7 +64,7 @@ def run(
     ] = None,
 ) -> None:
     """Run a grid (env x eps x seed, plus baselines); finished cells are skipped."""
-    from realctl.api import cuda_problem, grid_status, run_grid
+    from realctl.api import cuda_problem, emulated_bf16_warning, grid_status, run_grid
     from realctl.execution.progress import make_display
     from realctl.execution.ray_runner import (  # ray itself: lazily
         RayBackendError,
@@ -84,7 +88,16 @@ def run(
                 )
         if device is not None and device not in ("cpu", "cuda", "auto"):
             raise GridError("", "--device", f"must be cpu, cuda or auto, got {device!r}")
-        cells = exps.cells(grid, profile, eps=eps_t, seeds=seeds_t, variants=var_t, device=device)
+        check_precision(precision)
+        cells = exps.cells(
+            grid,
+            profile,
+            eps=eps_t,
+            seeds=seeds_t,
+            variants=var_t,
+            device=device,
+            precision=precision,
+        )
         if not cells:
             raise GridError("", "", "the selection has no cells")
         for name, value, lo in (("--jobs", jobs, 0), ("--retries", retries, 0)):
@@ -108,7 +121,9 @@ def run(
         problem = cuda_problem(cells, where)
         if problem:
             raise fail(problem)
-    _warn_emulated_bf16(cells)
+    warning = emulated_bf16_warning(cells, precision_source(exps, grid, profile, precision))
+    if warning:
+        typer.echo(warning, err=True)
     uri = resolve_tracking_uri(tracking_uri)
     if backend == "ray":
         problem = check_ray_options(uri, address)
@@ -165,31 +180,3 @@ def run(
         raise typer.Exit(130)
     if summary.failed:
         raise typer.Exit(1)
-
-
-def _warn_emulated_bf16(cells) -> None:
-    """One line before the first cell when bf16 cells would run emulated (slower than fp32)."""
-    devices = {
-        getattr(c.config, "device", "cpu")
-        for c in cells
-        if getattr(c.config, "precision", "fp32") == "bf16"
-    }
-    if not devices:
-        return
-    from real.models.precision import bf16_matmul_supported
-
-    for dev in sorted(devices):
-        where = "cuda" if dev == "auto" and _cuda() else ("cpu" if dev == "auto" else dev)
-        if not bf16_matmul_supported(where):
-            typer.echo(
-                f'warning: precision = "bf16" cells on {where}, which has no bf16 matrix units '
-                "(AVX-512 BF16 / AMX, or a bf16 GPU): they run emulated, slower than fp32; "
-                '--profile paper_fp32 (or precision = "fp32") runs the fp32 cells instead',
-                err=True,
-            )
-
-
-def _cuda() -> bool:
-    import torch
-
-    return torch.cuda.is_available()

@@ -27,6 +27,7 @@ from pathlib import Path
 from typing import Any
 
 from realctl import schema, store
+from realctl.execution import numerics
 
 STDERR_TAIL_LINES = 200
 KILL_GRACE_S = 3.0
@@ -107,7 +108,9 @@ def run_worker_process(
         spec_path = Path(tmp) / "spec.json"
         spec_path.write_text(json.dumps(spec))
         err_path = Path(tmp) / "stderr"
-        env = dict(os.environ, **WORKER_ENV, **(extra_env or {}))
+        # Computed here, on the machine that runs the cell (a Ray node may differ from the head).
+        portable = numerics.portable_env() if numerics.is_portable(spec["config"]) else {}
+        env = dict(os.environ, **WORKER_ENV, **portable, **(extra_env or {}))
         with open(err_path, "wb") as err:
             proc = subprocess.Popen(
                 [sys.executable, "-m", "realctl.execution.worker", str(spec_path)],

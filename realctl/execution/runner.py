@@ -30,6 +30,7 @@ from pathlib import Path
 from typing import Any, Protocol
 
 from realctl import schema, store
+from realctl.execution import numerics
 from realctl.execution.cellrun import (
     KILL_GRACE_S,
     STDERR_TAIL_LINES,
@@ -71,7 +72,8 @@ def cell_states(c, exp_id: str | None, cells: Iterable[Cell]) -> list[CellState]
                 by_key.setdefault(key, []).append(run)
     out = []
     for cell in cells:
-        runs = by_key.get(cell.key, [])
+        runs = [r for k in cell.keys for r in by_key.get(k, [])]
+        runs.sort(key=lambda r: r.info.start_time, reverse=True)
         finished = [r for r in runs if r.info.status == "FINISHED"]
         if finished:
             out.append(CellState(cell, "FINISHED", finished[0]))
@@ -226,6 +228,7 @@ class LocalRunner:
         self._server: ForkServer | None = None
         self._server_failed = False
         self._envs: set[str] = set()
+        self._numerics_env: dict[str, str] = {}
 
     # -- signals
     def _on_signal(self, signum: int, _frame: Any) -> None:
@@ -246,6 +249,8 @@ class LocalRunner:
     # -- main loop
     def run(self, cells: list[Cell]) -> Summary:
         self._envs = {cell.env for cell in cells}
+        # Read once when torch loads, so set for the fork server and every spawned worker.
+        self._numerics_env = numerics.process_env(cell.config for cell in cells)
         self._tmp = Path(tempfile.mkdtemp(prefix="realctl-"))
         try:
             return self._run(cells)
@@ -333,10 +338,13 @@ class LocalRunner:
         return summary
 
     def _finished_elsewhere(self, cell: Cell) -> bool:
-        # One filtered query per cell start, not a scan of every run of the experiment.
-        query = f"tags.`{schema.TAG_CELL}` = '{cell.key}' and attributes.status = 'FINISHED'"
-        runs = store.retry(lambda: self.c.search_runs([self.exp_id], query, max_results=1))
-        return bool(runs)
+        # One filtered query per key at cell start, not a scan of every run of the experiment
+        # (MLflow's search has no IN for tags).
+        for key in cell.keys:
+            query = f"tags.`{schema.TAG_CELL}` = '{key}' and attributes.status = 'FINISHED'"
+            if store.retry(lambda q=query: self.c.search_runs([self.exp_id], q, max_results=1)):
+                return True
+        return False
 
     def _start(self, job: Job) -> None:
         cell, opts = job.cell, self.opts
@@ -357,7 +365,7 @@ class LocalRunner:
         threading.Thread(target=self._read_progress, args=(job,), daemon=True).start()
 
     def _worker_env(self) -> dict[str, str]:
-        return dict(os.environ, **WORKER_ENV, **self.opts.extra_env)
+        return dict(os.environ, **WORKER_ENV, **self._numerics_env, **self.opts.extra_env)
 
     def _fork_server(self) -> ForkServer | None:
         """The running fork server (started on first use, restarted if it died), or None for

@@ -102,6 +102,8 @@ def run_spec(spec: dict[str, Any]) -> None:
         print(PROGRESS_PREFIX + line, flush=True)
 
     sink = store.MlflowSink(c, spec["run_id"], report)
+    if spec["env"] != "probe":
+        cfg = record_machine(cfg, sink)
     seed = int(spec["seed"])
     if spec["env"] == "probe":
         import numpy as np
@@ -115,6 +117,31 @@ def run_spec(spec: dict[str, Any]) -> None:
 
         run(cfg, sink, Rngs.from_seed(seed))
     sink.close()
+
+
+def record_machine(cfg, sink) -> Any:
+    """Tag the run with the machine it runs on (CPU capability, bf16 units) and, for a
+    CartPole/Pendulum cell, the precision its "auto" resolves to here; returns the config with
+    that precision, so what runs is what is recorded."""
+    import dataclasses
+
+    from real.models import precision as prec
+    from realctl import schema
+    from realctl.execution import numerics
+
+    tags = {
+        schema.TAG_CPU: prec.cpu_kind(),
+        schema.TAG_BF16_UNITS: "yes" if prec.bf16_matmul_supported("cpu") else "no",
+        schema.TAG_NUMERICS: numerics.in_effect(cfg),
+    }
+    if hasattr(cfg, "precision"):
+        from real.continuous import resolve_device
+
+        used = prec.resolve(cfg.precision, cfg.env, resolve_device(cfg.device))
+        cfg = dataclasses.replace(cfg, precision=used)
+        tags[schema.TAG_PRECISION] = used
+    sink.set_tags(tags)
+    return cfg
 
 
 def run_worker(spec: dict[str, Any]) -> int:

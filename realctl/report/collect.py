@@ -471,14 +471,23 @@ def find_run(
 
 
 # Columns of `run_records`: `RUN_COLUMNS` plus what provenance, consistency checks and ETAs need.
-RECORD_COLUMNS = (*RUN_COLUMNS, "end_time", "code_version", "params")
+RECORD_COLUMNS = (
+    *RUN_COLUMNS,
+    "end_time",
+    "code_version",
+    "precision",
+    "numerics",
+    "cpu",
+    "params",
+)
 
 
 def run_records(
     tracking_uri: str, grid: str, profile: str, *, statuses: Sequence[str] | None = ("FINISHED",)
 ) -> pd.DataFrame:
     """`list_runs` plus each run's ``end_time`` (epoch ms, NaN while running), ``code_version``
-    (the ``realctl.code_version`` tag, "" if absent) and ``params`` (a dict of every MLflow param).
+    (the ``realctl.code_version`` tag, "" if absent), the machine it ran on (`machine_fields`:
+    ``precision``, ``numerics``, ``cpu``) and ``params`` (a dict of every MLflow param).
 
     Still no metric histories: one paged search. Used to check that the runs of a curve share one
     config, to warn about mixed code versions, and to time finished cells for ETAs.
@@ -489,10 +498,28 @@ def run_records(
         row = _run_fields(run)
         row["end_time"] = run.info.end_time if run.info.end_time else np.nan
         row["code_version"] = run.data.tags.get(schema.TAG_CODE_VERSION, "")
+        row.update(machine_fields(run.data.tags, run.data.params))
         row["params"] = dict(run.data.params)
         rows.append(row)
     frame = pd.DataFrame(rows, columns=list(RECORD_COLUMNS))
     return frame.astype({"eps": float, "seed": "int64", "end_time": float})
+
+
+def machine_fields(tags: dict[str, str], params: dict[str, str]) -> dict[str, str]:
+    """What a run's numbers depend on besides its config, from the tags its worker set:
+    ``precision`` of the model fit (CartPole/Pendulum; runs made before the tag: their
+    ``precision`` param, which then held fp32 or bf16, absent = fp32; "" for FrozenLake),
+    ``numerics`` (FrozenLake "portable" or "native (...)"; "" before the tag) and ``cpu`` (the
+    CPU kind, e.g. "AVX2", "AVX512+AMX"; "" before the tag)."""
+    continuous = params.get("env", "") in ("cartpole", "pendulum")
+    precision = tags.get(schema.TAG_PRECISION) or (
+        params.get("precision", "fp32") if continuous else ""
+    )
+    return {
+        "precision": precision,
+        "numerics": tags.get(schema.TAG_NUMERICS, ""),
+        "cpu": tags.get(schema.TAG_CPU, ""),
+    }
 
 
 def snapshot_names(tracking_uri: str, run_id: str) -> dict[int, str]:

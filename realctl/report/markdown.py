@@ -46,6 +46,7 @@ class GridEntry:
     curves: list[str]
     code_versions: dict[str, int]
     settings: dict[str, str]
+    machines: dict[str, int] = field(default_factory=dict)  # provenance.machine_counts
 
 
 def shown_uri(uri: str, cwd: Path | None = None, home: Path | None = None) -> str:
@@ -131,6 +132,7 @@ def render(
             f"[provenance]({f.name}.provenance.json) — {len(p.run_ids)} "
             f"run{'' if len(p.run_ids) == 1 else 's'} of "
             f"`{p.grid}/{p.profile}`, code version(s) {versions}"
+            + (f"; {_machines(p.machines)}" if p.machines else "")
         )
         for w in f.warnings:
             L.append("")
@@ -170,6 +172,8 @@ def render(
         L.append(f"- runs: {g.n_runs} FINISHED; seeds {_seeds(g.seeds)}")
         L.append(f"- instances: {', '.join(g.curves)}")
         L.append(f"- code version of the runs: {versions}")
+        if g.machines:
+            L.append(f"- machines of the runs: {_machines(g.machines)}")
         L.append("")
         if g.settings:
             L.append("| param | value |")
@@ -185,3 +189,8 @@ def render(
     )
     L.append("")
     return "\n".join(L)
+
+
+def _machines(counts: dict[str, int]) -> str:
+    """``"cpu AVX2, fp32 (50 runs)"``: the CPU kinds (and precisions) the numbers came from."""
+    return "; ".join(f"{k} ({n} run{'' if n == 1 else 's'})" for k, n in counts.items())

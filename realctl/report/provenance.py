@@ -12,7 +12,9 @@ Two rules guard the curves (`audit`):
   the differing params. This is what the ``realctl.cell`` hash encodes, minus the seed, but the
   params let the message say *what* differs.
 - runs from different code versions (tag ``realctl.code_version``) only warn: a code change
-  need not change results, but the reader should know.
+  need not change results, but the reader should know. So do the curves whose runs mix
+  model-fit precisions (bf16 / fp32: where a cell runs, not what it is, so not part of its
+  config) or FrozenLake numerics (portable / native kernels).
 """
 
 from __future__ import annotations
@@ -30,7 +32,9 @@ from realctl.report.collect import Curve, ReportError, curves_in, select_curve
 from realctl.report.plots import curve_label
 
 # Params that may differ between the runs of one curve: the seed is what a curve averages over.
-IGNORED_PARAMS = ("seed", "device")  # device: where it ran, not what it computed
+# device and precision: where and how fast it ran (realctl.grid.EXECUTION_FIELDS); the precision
+# used is the realctl.precision tag, which `machine_warning` checks instead.
+IGNORED_PARAMS = ("seed", "device", "precision")
 PNG_KEY = "realctl.provenance"
 SIDECAR_SUFFIX = ".provenance.json"
 
@@ -51,6 +55,8 @@ class Provenance:
     report_version: str  # code version of the realctl that drew it
     code_versions: list[str]  # distinct realctl.code_version tags of the runs used
     run_ids: list[str]
+    # The machines the runs came from (`machine_counts`): "cpu AVX2, fp32" -> number of runs.
+    machines: dict[str, int] = field(default_factory=dict)
     curves: dict[str, list[str]] = field(default_factory=dict)  # curve label -> run ids
     created: str = field(
         default_factory=lambda: _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%dT%H:%M:%SZ")
@@ -146,6 +152,45 @@ def code_version_warning(records: pd.DataFrame, run_ids: Iterable[str]) -> str |
     return f"runs come from {len(counts)} code versions: {parts}"
 
 
+MACHINE_COLUMNS = ("cpu", "precision", "numerics")
+
+
+def machine_label(row) -> str:
+    """``"cpu AVX2, fp32"``, ``"cpu AVX512+AMX, numerics portable"``: what a run's numbers
+    depend on besides its config ("cpu ?" for runs made before the tags)."""
+    parts = [f"cpu {row['cpu'] or '?'}"]
+    if row["precision"]:
+        parts.append(str(row["precision"]))
+    if row["numerics"]:
+        parts.append(f"numerics {row['numerics']}")
+    return ", ".join(parts)
+
+
+def machine_counts(records: pd.DataFrame, run_ids: Iterable[str]) -> dict[str, int]:
+    """Runs per `machine_label` among ``run_ids`` (for provenance and REPORT.md)."""
+    sub = records[records["run_id"].isin(set(run_ids))]
+    if sub.empty or not set(MACHINE_COLUMNS) <= set(sub.columns):
+        return {}
+    return {str(k): int(v) for k, v in sub.apply(machine_label, axis=1).value_counts().items()}
+
+
+def machine_warning(records: pd.DataFrame, by_curve: dict[Curve, list[str]]) -> str | None:
+    """One line naming each curve whose runs mix model-fit precisions or FrozenLake numerics
+    (the two execution settings that change a run's numbers); else None."""
+    if not {"precision", "numerics"} <= set(records.columns):
+        return None
+    rec = records.set_index("run_id")
+    parts = []
+    for curve, ids in by_curve.items():
+        sub = rec.loc[rec.index.intersection(ids)]
+        for col, what in (("precision", "precisions"), ("numerics", "numerics")):
+            counts = sub[col].replace("", "<untagged>").value_counts()
+            if len(counts) > 1:
+                shown = ", ".join(f"{v} ({n} runs)" for v, n in counts.items())
+                parts.append(f"{curve_label(*curve)} mixes {what}: {shown}")
+    return "; ".join(parts) if parts else None
+
+
 def nonfinite_warning(df: pd.DataFrame) -> str | None:
     """One line naming each curve's seeds with a NaN or infinite value in ``df`` (a run that
     diverged) and the first such step; else None. Means and bands over seeds skip those points,
@@ -178,7 +223,12 @@ def audit(
     by_curve = curve_runs(df, curves)
     check_one_config(records, by_curve)
     ids = sorted({r for rs in by_curve.values() for r in rs})
-    warnings = [w for w in (code_version_warning(records, ids), nonfinite_warning(df)) if w]
+    checks = (
+        code_version_warning(records, ids),
+        machine_warning(records, by_curve),
+        nonfinite_warning(df),
+    )
+    warnings = [w for w in checks if w]
     return by_curve, "; ".join(warnings) if warnings else None
 
 
@@ -212,6 +262,7 @@ def build(
         report_version=report_version,
         code_versions=sorted(set(versions.replace("", "<untagged>"))),
         run_ids=ids,
+        machines=machine_counts(records, ids),
         curves={curve_label(*c): rs for c, rs in runs_by_curve.items()},
     )
 

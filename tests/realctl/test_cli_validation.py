@@ -71,22 +71,41 @@ def test_unreachable_server_is_one_line(tmp_path):
         assert "Traceback" not in res.output
 
 
-def test_bf16_cells_on_a_cpu_without_bf16_units_say_so_first(tmp_path, monkeypatch):
-    """One line before any cell, naming the switch; the dry run still lists the cells."""
+@pytest.mark.parametrize("native", [False, True])
+def test_bf16_asked_for_on_a_cpu_without_bf16_units_says_so_first(tmp_path, monkeypatch, native):
+    """One line before any cell, with the slowdown measured here and the switch; `auto` (the
+    default) never warns: it picks fp32 there. The dry run still lists the cells."""
     from pathlib import Path
 
-    import real.models.precision as precision
+    from real.models import precision
 
     root = Path(__file__).resolve().parents[2]
     args = ["run", "--grid", "cartpole", "--profile", "smoke", "--dry-run"]
     args += ["--config", str(root / "experiments.toml"), "--tracking-uri", uri_for(tmp_path)]
-    monkeypatch.setattr(precision, "bf16_matmul_supported", lambda device="cpu": False)
-    res = cli.invoke(app, args)
+    monkeypatch.setenv(precision.BF16_UNITS_ENV, "1" if native else "0")
+    res = cli.invoke(app, [*args, "--precision", "bf16"])
     assert res.exit_code == 0, res.output
     lines = [ln for ln in res.output.splitlines() if ln.startswith("warning:")]
-    assert len(lines) == 1 and "emulated" in lines[0] and "paper_fp32" in lines[0]
-    monkeypatch.setattr(precision, "bf16_matmul_supported", lambda device="cpu": True)
-    assert "emulated" not in cli.invoke(app, args).output
+    if native:
+        assert lines == []
+    else:
+        assert len(lines) == 1, res.output
+        assert "--precision" in lines[0] and "x the time of fp32" in lines[0]
+        assert "--precision auto" in lines[0]
+    assert "warning:" not in cli.invoke(app, args).output  # auto
+
+
+def test_bad_precision_is_one_line(tmp_path):
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[2]
+    res = cli.invoke(
+        app,
+        ["run", "--grid", "cartpole", "--profile", "smoke", "--dry-run", "--precision", "fp16"]
+        + ["--config", str(root / "experiments.toml"), "--tracking-uri", uri_for(tmp_path)],
+    )
+    assert res.exit_code == 2
+    assert "--precision: must be one of auto, fp32, bf16, got 'fp16'" in res.output
 
 
 def _closed_port() -> int:

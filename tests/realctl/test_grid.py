@@ -220,7 +220,7 @@ def test_an_added_field_off_its_neutral_value_changes_the_hash(monkeypatch):
     from realctl import grid as grid_mod
 
     exps = load(ROOT / "experiments.toml")
-    cell = exps.cells("frozenlake", "paper")[0]
+    cell = exps.cells("frozenlake", "paper_native")[0]  # numerics at its neutral value
     # Pretend `delta` were an added field. Off its neutral value it is hashed (as it always was);
     # at its neutral value it drops out of the hash.
     added = dict(grid_mod.ADDED_FIELDS["frozenlake"])  # the real added fields stay neutral
@@ -269,7 +269,7 @@ def test_a_switch_to_the_authors_code_changes_the_hash():
     import dataclasses
 
     exps = load(ROOT / "experiments.toml")
-    cell = exps.cells("frozenlake", "paper")[0]
+    cell = exps.cells("frozenlake", "paper_native")[0]  # numerics at its neutral value
     assert cell.key == PINNED_KEYS[("frozenlake", cell.name)]
     lowest = dataclasses.replace(cell.config, argmax_ties="lowest")
     assert dataclasses.replace(cell, config=lowest).key != cell.key
