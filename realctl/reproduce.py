@@ -5,10 +5,11 @@ cells, so a second call resumes), then `report_all`. `report_all` writes, under 
 figure that the store has runs for (PNG + PDF + CSV + provenance), the summary and claims tables
 (CSV) and REPORT.md. The CLI modules only parse options and map errors to exit codes.
 
-ETA. Per cell to run: the mean duration (end_time - start_time) of the FINISHED runs of the same
-grid/profile and variant in the store, else of any variant of that grid/profile, else the
-built-in estimate `builtin_seconds`; the grid ETA is max(sum / jobs, longest cell) per grid, and
-grids run one after another.
+ETA, for the machine it runs on. Per cell to run: the mean duration (end_time - start_time) of
+the FINISHED runs of the same grid/profile and variant that ran on this CPU kind at the
+precision the cell resolves to here (the realctl.cpu / realctl.precision tags), else of any
+variant so measured, else a probe (`probe_seconds`: a short run of the cell's own code here);
+the grid ETA is max(sum / jobs, longest cell) per grid, and grids run one after another.
 """
 
 from __future__ import annotations
@@ -37,46 +38,57 @@ from realctl.report.tables import THESIS_GRIDS, GridData, gather, write_grids_ta
 FIG3_SAMPLES = 900  # thesis Fig. 3: after 900 samples
 FIG3_EPS = 0.0
 
-# Built-in per-iteration seconds at the paper's sizes on one core of this 2-core machine, from
-# `make bench` (2026-12-15): a FrozenLake paper cell ~5 s in the grid, 74% of it the model fit;
-# a CartPole / Pendulum iteration ~5.5 / 6.4 s, 85% of it the 100-epoch fit.
-# Rough on purpose: the first finished cells of a grid replace them.
-BUILTIN_SECONDS_PER_ITERATION: dict[str, dict[str, float]] = {
-    "frozenlake": {"real": 0.05, "mean": 0.045},
-    "cartpole": {"real": 5.5, "mean": 5.4},
-    "pendulum": {"real": 6.4, "mean": 6.3},
-    "probe": {"real": 0.01, "mean": 0.01},
-}
 STARTUP_SECONDS = 1.0  # a forked worker's start, run creation and close (spawn: ~5 s)
+# The probe's cuts of a CartPole/Pendulum iteration, scaled back up by the phase they shrink.
+PROBE_EPOCHS = 3
+PROBE_EVAL_EPISODES = 5
+PROBE_FROZENLAKE_ITERATIONS = 12  # past the first 10, the 1000-sample buffer is full
 
 
-def builtin_seconds(cell: Cell) -> float:
-    """A rough duration for one cell from `BUILTIN_SECONDS_PER_ITERATION`, scaled to its config.
+def probe_seconds(cell: Cell) -> float:
+    """A rough duration of `cell` on this machine, from a short run of its own code here (one
+    torch thread, as a worker): FrozenLake, its first PROBE_FROZENLAKE_ITERATIONS iterations
+    (a few seconds at the paper's sizes); CartPole/Pendulum, one iteration with PROBE_EPOCHS
+    model epochs and PROBE_EVAL_EPISODES evaluation episodes, the fit's time scaled to the
+    cell's epochs and full buffer and the evaluation's to its episodes (its time/<phase>
+    metrics). Rough on purpose (later iterations' evaluation episodes are longer); the first
+    finished cells of a grid replace it."""
+    import torch
 
-    FrozenLake: iterations = total_samples / steps_per_iter; the per-iteration cost scales 20%
-    with imagined_episodes x max_episode_steps, 75% with model_epochs, 5% with eval_episodes.
-    CartPole/Pendulum: iterations; 85% with model_epochs x buffer_size (the fit), 15% with
-    imagined_steps. Relative to the paper's values of those fields.
-    """
-    per = BUILTIN_SECONDS_PER_ITERATION.get(cell.env, {"real": 1.0, "mean": 1.0})
-    base = per.get(cell.variant, max(per.values()))
+    from real.algorithm import run
+    from real.rng import Rngs
+    from real.sink import MemorySink
+
     cfg = cell.config
-    if cell.env == "frozenlake":
-        n = cfg.total_samples // cfg.steps_per_iter
-        work = (
-            0.2 * (cfg.imagined_episodes * cfg.max_episode_steps) / (5000 * 100)
-            + 0.75 * cfg.model_epochs / 100
-            + 0.05 * cfg.eval_episodes / 300
-        )
-    elif cell.env in ("cartpole", "pendulum"):
-        n = cfg.iterations
-        work = 0.85 * (cfg.model_epochs * cfg.buffer_size) / (100 * 1500) + 0.15 * (
-            cfg.imagined_steps / 20_000
-        )
-    else:
-        n = int(getattr(cfg, "iterations", 1) or 1)
-        work = 1.0
-    return STARTUP_SECONDS + n * base * work
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        sink = MemorySink()
+        t0 = time.perf_counter()
+        if cell.env == "frozenlake":
+            n = cfg.total_samples // cfg.steps_per_iter
+            k = min(n, PROBE_FROZENLAKE_ITERATIONS)
+            short = dataclasses.replace(
+                cfg, total_samples=k * cfg.steps_per_iter, snapshot_samples=()
+            )
+            run(short, sink, Rngs.from_seed(cell.seed))
+            return STARTUP_SECONDS + (time.perf_counter() - t0) * n / k
+        if cell.env in ("cartpole", "pendulum"):
+            epochs = min(cfg.model_epochs, PROBE_EPOCHS)
+            episodes = min(cfg.eval_episodes, PROBE_EVAL_EPISODES)
+            short = dataclasses.replace(
+                cfg, iterations=1, model_epochs=epochs, eval_episodes=episodes, log_timing=True
+            )
+            run(short, sink, Rngs.from_seed(cell.seed))
+            t = {k.removeprefix("time/"): v[0][1] for k, v in sink.metrics.items() if "time/" in k}
+            full = min(cfg.buffer_size, cfg.samples_per_iter * cfg.iterations)
+            fit = t.pop("model_fit", 0.0) * cfg.model_epochs / epochs * full / cfg.samples_per_iter
+            ev = t.pop("eval", 0.0) * cfg.eval_episodes / episodes
+            return STARTUP_SECONDS + cfg.iterations * (fit + ev + sum(t.values()))
+        run(cfg, sink, Rngs.from_seed(cell.seed))  # probe cells: tiny by design
+        return STARTUP_SECONDS + time.perf_counter() - t0
+    finally:
+        torch.set_num_threads(threads)
 
 
 # -------------------------------------------------------------------------------- planning
@@ -119,9 +131,17 @@ class Plan:
         return sum(g.eta(self.jobs) for g in self.grids)
 
 
-def measured_seconds(records: pd.DataFrame) -> dict[str, tuple[float, int]]:
-    """variant -> (mean duration in s, n) of FINISHED runs, plus ``"*"`` for all variants."""
+def measured_seconds(
+    records: pd.DataFrame, cpu: str | None = None, precision: str | None = None
+) -> dict[str, tuple[float, int]]:
+    """variant -> (mean duration in s, n) of FINISHED runs, plus ``"*"`` for all variants; only
+    runs tagged with CPU kind `cpu` and, for CartPole/Pendulum, model-fit `precision` (when
+    given): a cell's time on another kind of machine says little about this one's."""
     done = records[(records["status"] == "FINISHED") & records["end_time"].notna()]
+    if cpu is not None:
+        done = done[done["cpu"] == cpu]
+    if precision is not None:
+        done = done[done["precision"] == precision]
     dur = (done["end_time"] - done["start_time"]) / 1000.0
     dur = dur[dur > 0]
     out = {v: (float(d.mean()), len(d)) for v, d in dur.groupby(done.loc[dur.index, "variant"])}
@@ -137,31 +157,46 @@ def plan(
     tracking_uri: str,
     jobs: int,
     *,
+    precision: str | None = None,
     status_fn: Callable[..., Any] | None = None,
+    probe_fn: Callable[[Cell], float] | None = None,
 ) -> Plan:
-    """Cells per grid, which still need a run, and their estimated durations."""
+    """Cells per grid, which still need a run, and their estimated durations on this machine
+    (module doc; `precision` as `run --precision`)."""
+    from real.models import precision as prec
+
     if status_fn is None:
         from realctl.api import grid_status as status_fn
+    if probe_fn is None:
+        probe_fn = probe_seconds
+    cpu = prec.cpu_kind()
     out = []
     for grid in grids:
-        cells = exps.cells(grid, profile)
+        cells = exps.cells(grid, profile, precision=precision)
         st = status_fn(exps, grid, profile, tracking_uri, cells)
         todo = [s.cell for s in st.states if s.needs_run]
+        used = None
+        if todo and hasattr(todo[0].config, "precision"):
+            used = prec.resolve(todo[0].config.precision, todo[0].env)
         try:
-            measured = measured_seconds(col.run_records(tracking_uri, grid, profile))
-        except Exception:  # a store we cannot read yet: estimates only
+            records = col.run_records(tracking_uri, grid, profile)
+            measured = measured_seconds(records, cpu, used)
+        except Exception:  # a store we cannot read yet: the probe only
             measured = {}
         seconds, sources = {}, set()
+        probed: float | None = None
         for cell in todo:
             if cell.variant in measured:
                 mean, n = measured[cell.variant]
-                sources.add(f"mean of {n} finished {cell.variant} runs")
+                sources.add(f"mean of {n} finished {cell.variant} runs on this CPU kind")
             elif "*" in measured:
                 mean, n = measured["*"]
-                sources.add(f"mean of {n} finished runs")
+                sources.add(f"mean of {n} finished runs on this CPU kind")
             else:
-                mean = builtin_seconds(cell)
-                sources.add("built-in estimate")
+                if probed is None:
+                    probed = probe_fn(cell)
+                mean = probed
+                sources.add(f"probe on this {cpu} CPU")
             seconds[cell.key] = mean
         out.append(GridPlan(grid, cells, todo, seconds, "; ".join(sorted(sources)) or "-"))
     return Plan(profile, jobs, out)
@@ -554,20 +589,28 @@ def reproduce(
     config: Path | None = None,
     echo: Callable[[str], None] = print,
     make_display: Callable[[str, int], Any] | None = None,
+    precision: str | None = None,
 ) -> ReproduceOutcome:
     """Run every grid of ``profile`` (resuming: FINISHED cells are skipped), then `report_all`.
 
     Prints the plan with its ETA first. Returns code 130 at once if a grid was interrupted
     (Ctrl-C / SIGTERM: running cells are marked KILLED, rerun to resume); failed cells are
-    listed and give code 1 after the report is written.
+    listed and give code 1 after the report is written. `precision` overrides the grids'
+    model-fit precision (auto, fp32, bf16), as `run --precision`; bf16 on a machine without
+    native bf16 units is warned about first, as `run` does.
     """
-    from realctl.api import code_version, run_grid
+    from realctl.api import code_version, emulated_bf16_warning, run_grid
     from realctl.execution.runner import RunOptions
 
     if make_display is None:
         from realctl.execution.progress import make_display
     version = code_version()
-    p = plan(exps, profile, grids, tracking_uri, jobs)
+    for grid in grids:
+        source = "--precision" if precision is not None else f"the {grid} grid's precision"
+        warning = emulated_bf16_warning(exps.cells(grid, profile, precision=precision), source)
+        if warning:
+            echo(warning)
+    p = plan(exps, profile, grids, tracking_uri, jobs, precision=precision)
     echo(format_plan(p))
     outcome = ReproduceOutcome(0, p)
     for gp in p.grids:

@@ -13,7 +13,9 @@ from realctl.cli.common import (
     BandOpt,
     ConfigOpt,
     JobsOpt,
+    PrecisionOpt,
     TrackingOpt,
+    check_precision,
     fail,
     resolve_tracking_uri,
 )
@@ -39,6 +41,7 @@ def reproduce(
         typer.Option("--out", "-o", help="Output folder (default: figures/<profile>)."),
     ] = None,
     band: BandOpt = Band.std,
+    precision: PrecisionOpt = None,
 ) -> None:
     """Run the thesis's grids (resuming: finished cells are skipped), then `report all`.
 
@@ -59,6 +62,7 @@ def reproduce(
             exps.grid(g, profile)  # unknown grid or profile: one line naming the valid ones
         if jobs < 0:
             raise GridError("", "--jobs", f"must be >= 0, got {jobs}")
+        check_precision(precision)
     except GridError as err:
         raise fail(str(err)) from None
     uri = resolve_tracking_uri(tracking_uri)
@@ -74,6 +78,7 @@ def reproduce(
             band=band.value,
             config=config,
             echo=typer.echo,
+            precision=precision,
         )
     except KeyboardInterrupt:  # between grids or while reporting: the runner had no handler
         typer.echo("interrupted; run the same command again to resume", err=True)

@@ -132,8 +132,9 @@ def record_machine(cfg, sink) -> Any:
     tags = {
         schema.TAG_CPU: prec.cpu_kind(),
         schema.TAG_BF16_UNITS: "yes" if prec.bf16_matmul_supported("cpu") else "no",
-        schema.TAG_NUMERICS: numerics.in_effect(cfg),
     }
+    if hasattr(cfg, "numerics"):  # FrozenLake: the kernels its floats came from
+        tags[schema.TAG_NUMERICS] = numerics.in_effect(cfg)
     if hasattr(cfg, "precision"):
         from real.continuous import resolve_device
 

@@ -127,6 +127,7 @@ def write_table(
         runs_by_curve={},
     )
     prov.run_ids = sorted(set(run_ids))
+    prov.machines = provenance.machine_counts(records, prov.run_ids)
     side = provenance.sidecar_path(path)
     side.write_text(prov.to_json() + "\n")
     return [path, side]

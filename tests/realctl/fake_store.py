@@ -28,6 +28,7 @@ from realctl import schema
 
 EPS = (0.0, 0.3, 0.6, 0.9)
 N_MEMBERS = 3
+FAKE_CPU = "AVX2"  # the realctl.cpu tag of every run, as an AVX2-only machine's worker sets it
 ENV_IDS = {"frozenlake": "FrozenLake-v1", "cartpole": "CartPole-v1", "pendulum": "Pendulum-v1"}
 
 
@@ -93,6 +94,7 @@ def _log_run(
         schema.TAG_SEED: str(seed),
         schema.TAG_CELL: f"{grid}-{variant}-{eps_text}-{seed}",
         schema.TAG_CODE_VERSION: "test",
+        schema.TAG_CPU: FAKE_CPU,
     }
     run = client.create_run(
         exp_id, start_time=start_time, tags=tags, run_name=schema.run_name(grid, variant, eps, seed)

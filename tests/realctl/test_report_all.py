@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import shutil
 from pathlib import Path
@@ -201,23 +202,52 @@ def _status(exps, grid, profile, uri, cells):
     return _AllMissing(cells)
 
 
-def test_plan_uses_measured_durations_else_the_builtin_table(store):
+def test_plan_uses_this_cpu_kinds_durations_else_a_probe(store, monkeypatch):
+    from real.models import precision
+    from tests.realctl.fake_store import FAKE_CPU
+
     exps = load(None)  # the packaged experiments.toml: 10 seeds, 5 curves = 50 cells a grid
-    p = rp.plan(exps, "paper", ["frozenlake", "cartpole"], store.uri, 2, status_fn=_status)
+    probed = []
+
+    def probe(cell):
+        probed.append(cell)
+        return 123.0
+
+    kw = dict(status_fn=_status, probe_fn=probe)
+    monkeypatch.setattr(precision, "cpu_kind", lambda: FAKE_CPU)
+    p = rp.plan(exps, "paper", ["frozenlake", "cartpole"], store.uri, 2, **kw)
     fl, cp = p.grids
     assert p.n_cells == 100 and p.n_todo == 100
     # fake_store's FINISHED runs last 10 s each (end_time = start_time + 10 000 ms)
-    assert set(fl.seconds.values()) == {10.0} and "finished real runs" in fl.source
+    assert set(fl.seconds.values()) == {10.0} and "finished real runs on this CPU" in fl.source
     assert fl.eta(2) == pytest.approx(50 * 10 / 2)
-    quick = rp.plan(exps, "quick", ["cartpole"], store.uri, 2, status_fn=_status)
-    (g,) = quick.grids
-    assert g.source == "built-in estimate"
-    cell = next(c for c in g.todo if c.variant == "real")
-    assert g.seconds[cell.key] == pytest.approx(rp.builtin_seconds(cell))
-    assert rp.builtin_seconds(cell) < rp.builtin_seconds(exps.cells("cartpole", "paper")[0])
     assert p.eta == pytest.approx(fl.eta(2) + cp.eta(2))
     text = rp.format_plan(p)
     assert "100 cells" in text and "ETA" in text and "frozenlake" in text
+    # The same runs on another CPU kind say nothing of this one: one probe for the grid.
+    monkeypatch.setattr(precision, "cpu_kind", lambda: "AVX512+AMX")
+    probed.clear()
+    (g,) = rp.plan(exps, "paper", ["frozenlake"], store.uri, 2, **kw).grids
+    assert set(g.seconds.values()) == {123.0} and g.source == "probe on this AVX512+AMX CPU"
+    assert len(probed) == 1
+    # CartPole's fake runs are fp32; a bf16 cell is another machine's cost.
+    monkeypatch.setattr(precision, "cpu_kind", lambda: FAKE_CPU)
+    (g,) = rp.plan(exps, "paper", ["cartpole"], store.uri, 2, precision="bf16", **kw).grids
+    assert "probe" in g.source
+    (g,) = rp.plan(exps, "paper", ["cartpole"], store.uri, 2, precision="fp32", **kw).grids
+    assert "on this CPU kind" in g.source
+
+
+def test_probe_runs_the_cells_own_code_and_scales_the_fit():
+    exps = load(None)
+    cell = exps.cells("cartpole", "smoke")[0]
+    short = rp.probe_seconds(cell)
+    assert 0 < short < 120
+    heavy = dataclasses.replace(cell.config, model_epochs=200)
+    # 200 epochs scaled from the probe's 3: well above the smoke cell's 1 epoch.
+    assert rp.probe_seconds(dataclasses.replace(cell, config=heavy)) > short
+    fl = exps.cells("frozenlake", "smoke")[0]
+    assert 0 < rp.probe_seconds(fl) < 120
 
 
 def test_reproduce_rejects_an_unknown_grid(tmp_path):
