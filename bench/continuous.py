@@ -18,6 +18,7 @@ from harness import BF16_SPEEDUP_TARGET, PHASES, TARGETS, interleave, loadavg, p
 from workers import run_worker, worker_summary
 
 from real.config import MATMUL_PRECISIONS, ContinuousConfig
+from real.models.precision import resolve as resolve_precision
 from real.rng import Rngs
 from real.sink import MemorySink
 
@@ -120,15 +121,18 @@ def bench_continuous(env: str, tiny: bool, worker_tmp: Path | None) -> dict[str,
             f.opt.load_state_dict(src.opt.state_dict())
         return f
 
-    # The cell's own precision (the paper profile's) is "the fit"; both precisions are timed.
-    prec = cfg.precision
+    # The cell's own precision ("auto" resolved for this machine, as a worker resolves it) is
+    # "the fit"; both precisions are timed, and the bound is the fastest precision's bare loop
+    # here, so an emulated precision can never pass as healthy.
+    prec = resolve_precision(cfg.precision, env)
     fitter = make_fitter(None, prec)
     k1 = min(cfg.samples_per_iter, n)
     t_warm, _ = timed(lambda: fitter.fit(obs[:k1], act[:k1], nxt[:k1], rew[:k1]))
     t_warm2 = timed(lambda: fitter.fit(obs, act, nxt, rew))[0] if not tiny else math.nan
     fitter_raw = make_fitter(fitter, prec)
     fitters = {p: make_fitter(fitter, p) for p in MATMUL_PRECISIONS}
-    for f in (fitter, fitter_raw, *fitters.values()):
+    fitter_default = make_fitter(fitter, prec)  # its own object: timed against fp32's
+    for f in (fitter, fitter_raw, fitter_default, *fitters.values()):
         f.epochs = ep_b
     steps = -(-n // b) * ep_b
     bares = {
@@ -159,12 +163,14 @@ def bench_continuous(env: str, tiny: bool, worker_tmp: Path | None) -> dict[str,
         {
             "fit": lambda: fitter.fit(obs, act, nxt, rew),
             "fit_raw": fit_raw,
+            "fit_default": lambda: fitter_default.fit(obs, act, nxt, rew),
             **{f"fit_{p}": (lambda f=f: f.fit(obs, act, nxt, rew)) for p, f in fitters.items()},
             **{f"bare_{p}": (lambda bb=bb: bb(steps)) for p, bb in bares.items()},
         },
         rounds=2 if tiny else 3,
     )
-    med["bare"] = med[f"bare_{prec}"]
+    fastest = min(MATMUL_PRECISIONS, key=lambda p: med[f"bare_{p}"])
+    med["bare"] = med[f"bare_{fastest}"]
 
     def of_bound(fit_s: float, bare_s: float) -> float:
         return (n * ep_b / fit_s) / (steps * b / bare_s)
@@ -178,16 +184,25 @@ def bench_continuous(env: str, tiny: bool, worker_tmp: Path | None) -> dict[str,
             "fit_s": med[f"fit_{p}"] * scale_ep,
             "bound_s": med[f"bare_{p}"] * scale_ep * full,
             "fraction_of_bound": of_bound(med[f"fit_{p}"], med[f"bare_{p}"]),
+            "fraction_of_fastest_bound": of_bound(med[f"fit_{p}"], med["bare"]),
+            "bare_samples_per_s": steps * b / med[f"bare_{p}"],
         }
         for p in MATMUL_PRECISIONS
     }
     speedup = med["fit_fp32"] / med["fit_bf16"]
+    # The default's iteration against --precision fp32's: the fit is the only phase precision
+    # changes, so the rest of the timed iteration is shared.
+    rest = it["total"] - it["model_fit"]
+    default_vs_fp32 = (rest + med["fit_default"] * scale_ep) / (rest + med["fit_fp32"] * scale_ep)
     refs["model_fit"] = {
         "precision": prec,
+        "fastest_precision": fastest,
+        "default_iteration_vs_fp32": default_vs_fp32,
         "ours_s": med["fit"] * scale_ep,
         "ours_no_flush_s": med["fit_raw"] * scale_ep,
         "ref_s": med["bare"] * scale_ep * full,
-        "ref": f"bare batched-matmul loop: fwd+bwd+fused Adam, same shapes, {prec} (the bound)",
+        "ref": f"bare batched-matmul loop: fwd+bwd+fused Adam, same shapes, {fastest} "
+        "(the fastest precision here: the bound)",
         "kind": "fraction_of_bound",
         "ratio": frac,
         "ratio_no_flush": frac_raw,
@@ -199,7 +214,7 @@ def bench_continuous(env: str, tiny: bool, worker_tmp: Path | None) -> dict[str,
         "bf16_speedup": speedup,
         "bf16_speedup_target": BF16_SPEEDUP_TARGET,
         "bf16_speedup_ok": speedup >= BF16_SPEEDUP_TARGET,
-        "note": f"precision {prec}; {ep_b} epochs x {n} samples timed in the fitter's "
+        "note": f"precision {prec} (auto here); {ep_b} epochs x {n} samples timed in the fitter's "
         f"iteration-3 state (after {cfg.model_epochs}-epoch fits on {k1}, then {n} samples: "
         f"{t_warm:.1f} s, {t_warm2:.1f} s), scaled to {cfg.model_epochs} epochs; with "
         f"denormals not flushed (the worker flushes them): {100 * frac_raw:.0f}% of bound "
@@ -209,7 +224,8 @@ def bench_continuous(env: str, tiny: bool, worker_tmp: Path | None) -> dict[str,
         f"{by_prec['bf16']['fit_s']:.2f} s at {100 * by_prec['bf16']['fraction_of_bound']:.0f}% "
         f"of the bf16 bound ({by_prec['bf16']['bound_s']:.2f} s); bf16 fit {speedup:.2f}x the "
         f"fp32 fit (target >= {BF16_SPEEDUP_TARGET:g}x: "
-        f"{'yes' if speedup >= BF16_SPEEDUP_TARGET else 'NO'})",
+        f"{'yes' if speedup >= BF16_SPEEDUP_TARGET else 'NO'}); the default's iteration "
+        f"{default_vs_fp32:.2f}x --precision fp32's",
     }
 
     # imagination vs one sample at a time, members in a Python loop

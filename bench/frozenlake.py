@@ -95,6 +95,62 @@ def run_frozenlake_timed(cfg: FrozenLakeConfig, seed: int) -> tuple[float, dict,
     return total, phases, sink
 
 
+_NUMERICS_SCRIPT = """
+import dataclasses, json, sys, time, torch
+torch.set_num_threads(1); torch.set_flush_denormal(True)
+from real.algorithm import run
+from real.config import FrozenLakeConfig
+from real.rng import Rngs
+from real.sink import MemorySink
+from realctl.execution.numerics import in_effect
+fields = json.loads(sys.argv[1])
+cfg = FrozenLakeConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in fields.items()})
+run(dataclasses.replace(cfg, total_samples=cfg.steps_per_iter), MemorySink(), Rngs.from_seed(9))
+t = time.perf_counter()
+run(cfg, MemorySink(), Rngs.from_seed(0))
+print(json.dumps({"s": time.perf_counter() - t, "numerics": in_effect(cfg)}))
+"""
+
+
+def numerics_cost(cfg: FrozenLakeConfig, rounds: int) -> dict[str, Any]:
+    """The cell's in-process time with portable numerics against native kernels, each in a
+    fresh process started as the runner starts one (the settings are read when torch loads),
+    alternated `rounds` times; medians."""
+    import os
+    import subprocess
+    import sys
+
+    from harness import ROOT, WORKER_ENV
+
+    from realctl.execution.numerics import portable_env
+
+    fields = json.dumps(dataclasses.asdict(dataclasses.replace(cfg, numerics="portable")))
+    envs = {"portable": portable_env(), "native": {}}
+    times: dict[str, list[float]] = {k: [] for k in envs}
+    seen: dict[str, str] = {}
+    for _ in range(rounds):
+        for key, extra in envs.items():
+            res = subprocess.run(
+                [sys.executable, "-c", _NUMERICS_SCRIPT, fields],
+                env=dict(os.environ, **WORKER_ENV, **extra),
+                cwd=ROOT,
+                capture_output=True,
+                text=True,
+                check=True,
+            )
+            got = json.loads(res.stdout.strip().splitlines()[-1])
+            times[key].append(got["s"])
+            seen[key] = got["numerics"]
+    med = {k: statistics.median(v) for k, v in times.items()}
+    return {
+        "portable_s": med["portable"],
+        "native_s": med["native"],
+        "ratio": med["portable"] / med["native"],
+        "in_effect": seen,
+        "rounds": rounds,
+    }
+
+
 def bench_frozenlake(tiny: bool, worker_tmp: Path | None) -> dict[str, Any]:
     from real.envs import frozenlake_facts, frozenlake_true_probs, make_frozenlake
     from real.models.categorical import CategoricalEnsemble
@@ -129,6 +185,8 @@ def bench_frozenlake(tiny: bool, worker_tmp: Path | None) -> dict[str, Any]:
             prog = w["progress_s"]
             per_it = statistics.median(np.diff(prog)) if len(prog) > 2 else 0.0
             out[key] = worker_summary(w, per_it)
+
+    out["numerics"] = numerics_cost(cfg, rounds=1 if tiny else 2)
 
     facts = frozenlake_facts(cfg)
     true_probs = frozenlake_true_probs(cfg)

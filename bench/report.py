@@ -37,6 +37,11 @@ def markdown(results: dict[str, Any]) -> str:
         f"1 thread); load average {m['loadavg_start']} at start, {m['loadavg_end']} at end; "
         f"bench took {m['bench_wall_s']:.0f} s. Mode: {m['mode']}.",
         "",
+        f"CPU kind {m['cpu_kind']} (torch kernels {m['cpu_capability']}), native bf16 matrix "
+        f"units: {'yes' if m['bf16_units'] else 'no'}; precision auto picks "
+        + ", ".join(f"{e} {p}" for e, p in m["auto_precision"].items())
+        + ".",
+        "",
         "## One paper-profile iteration by phase (REAL eps=0, seed 0)",
         "",
         "| env | phase | time (s) | share | reference | ref (s) | ours vs ref | target | ok |",
@@ -79,6 +84,15 @@ def markdown(results: dict[str, Any]) -> str:
             f"**{c['total_s']:.2f}** | 100% | one core, in-process | | | < {c['target_s']:g} s | "
             f"{'yes' if c['ok'] else 'NO'} |"
         )
+    if fl and "numerics" in fl:
+        nm = fl["numerics"]
+        lines += [
+            "",
+            f"FrozenLake numerics: the cell takes {nm['portable_s']:.2f} s with portable "
+            f"numerics ({nm['in_effect']['portable']}) against {nm['native_s']:.2f} s on "
+            f"native kernels ({nm['in_effect']['native']}): {nm['ratio']:.2f}x "
+            f"(medians of {nm['rounds']} alternated fresh processes).",
+        ]
     prec_rows = [
         (env, e["refs"]["model_fit"])
         for env, e in results["envs"].items()
@@ -89,20 +103,30 @@ def markdown(results: dict[str, Any]) -> str:
             "",
             "## Model fit by precision (same rounds, 100 epochs on the full buffer)",
             "",
-            "| env | precision | fit (s) | bound (s) | fit / bound | fit speed-up over fp32 |",
-            "|---|---|---:|---:|---:|---:|",
+            "| env | precision | bare loop (samples/s) | fit (s) | bound (s) | fit / bound "
+            "| fit / fastest bound | fit speed-up over fp32 |",
+            "|---|---|---:|---:|---:|---:|---:|---:|",
         ]
         for env, r in prec_rows:
             for p, v in r["precisions"].items():
                 up = r["precisions"]["fp32"]["fit_s"] / v["fit_s"]
-                mark = ""
-                if p == "bf16":
-                    mark = f" (target >= {r['bf16_speedup_target']:g}x: "
+                mark = " (auto)" if p == r["precision"] else ""
+                if p == "bf16" and not m["bf16_units"]:
+                    mark += " (emulated here: no native bf16 units)"
+                elif p == "bf16":
+                    mark += f" (target >= {r['bf16_speedup_target']:g}x: "
                     mark += "yes)" if r["bf16_speedup_ok"] else "NO)"
                 lines.append(
-                    f"| {env} | {p} | {v['fit_s']:.2f} | {v['bound_s']:.2f} | "
-                    f"{100 * v['fraction_of_bound']:.0f}% | {up:.2f}x{mark} |"
+                    f"| {env} | {p} | {v['bare_samples_per_s']:,.0f} | {v['fit_s']:.2f} | "
+                    f"{v['bound_s']:.2f} | {100 * v['fraction_of_bound']:.0f}% | "
+                    f"{100 * v['fraction_of_fastest_bound']:.0f}% | {up:.2f}x{mark} |"
                 )
+        lines += [""] + [
+            f"{env}: the default's iteration {r['default_iteration_vs_fp32']:.2f}x "
+            f"`--precision fp32`'s (auto = {r['precision']}; the fastest bound is "
+            f"{r['fastest_precision']}'s)."
+            for env, r in prec_rows
+        ]
     lines += ["", "Notes on the references:", ""]
     for env, e in results["envs"].items():
         for k, r in e["refs"].items():

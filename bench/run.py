@@ -47,6 +47,18 @@ def _clean(obj: Any) -> Any:
     return obj
 
 
+def machine() -> dict[str, Any]:
+    """The CPU kind, torch's kernel set, bf16 units, and what precision "auto" picks per env."""
+    from real.models import precision as prec
+
+    return {
+        "cpu_kind": prec.cpu_kind(),
+        "cpu_capability": prec.cpu_capability(),
+        "bf16_units": prec.bf16_matmul_supported("cpu"),
+        "auto_precision": {e: prec.resolve("auto", e) for e in ("cartpole", "pendulum")},
+    }
+
+
 def bench(envs: list[str], tiny: bool, worker: bool, out_dir: Path) -> dict[str, Any]:
     torch.set_num_threads(1)
     torch.set_flush_denormal(True)  # as every worker runs (realctl/execution/worker.py)
@@ -58,6 +70,7 @@ def bench(envs: list[str], tiny: bool, worker: bool, out_dir: Path) -> dict[str,
             "cpu_count": os.cpu_count(),
             "torch": torch.__version__,
             "torch_threads": torch.get_num_threads(),
+            **machine(),
             "loadavg_start": loadavg(),
             "mode": ("tiny" if tiny else "paper profile") + ("" if worker else ", no workers"),
             "notes": [],

@@ -43,11 +43,19 @@ def test_bench_tiny_writes_json_and_markdown(tmp_path: Path) -> None:
         assert set(fit["precisions"]) == {"fp32", "bf16"} and fit["bf16_speedup"] > 0
         for v in fit["precisions"].values():
             assert v["fit_s"] > 0 and v["bound_s"] > 0 and v["fraction_of_bound"] > 0
+            # Against the fastest precision's bound: an emulated one cannot pass as healthy.
+            assert v["fraction_of_fastest_bound"] <= v["fraction_of_bound"] + 1e-12
+        assert fit["precision"] == data["meta"]["auto_precision"][env]
+        assert fit["default_iteration_vs_fp32"] > 0
     fl = data["envs"]["frozenlake"]
     assert {"collect", "model_fit", "imagination", "eval"} <= set(fl["cell"]["phases"])
     assert fl["cell"]["total_s"] > 0
     assert {"model_fit", "imagination", "evaluation"} == set(fl["refs"])
+    nm = fl["numerics"]
+    assert nm["portable_s"] > 0 and nm["native_s"] > 0
+    assert nm["in_effect"]["native"].startswith("native")
     md = (tmp_path / "bench.md").read_text()
+    assert "CPU kind" in md and "precision auto picks" in md and "FrozenLake numerics" in md
     assert "| cartpole | model fit |" in md and "paper cell" in md
     assert "| cartpole | bf16 |" in md and "| pendulum | fp32 |" in md
 
