@@ -89,6 +89,7 @@ _POSITIVE = {
     "adversary_epochs",
     "critic_lr",
     "ppo_target_kl",
+    "ppo_max_grad_norm",
 }
 _FROZENLAKE_CHOICES = (
     "argmax_ties",
@@ -290,6 +291,10 @@ class ContinuousConfig:
     # target_kl). None: every epoch runs (the thesis). See docs/REPRODUCTION.md, "Pendulum at
     # the paper scale".
     ppo_target_kl: float | None = None
+    # Not in the thesis: clip each PPO minibatch step's gradient to this global L2 norm over the
+    # policy's and the critic's parameters (CleanRL's and SB3's 0.5). None: no clipping (the
+    # thesis). A candidate of the pre-registered test in docs/REPRODUCTION.md.
+    ppo_max_grad_norm: float | None = None
 
     def __post_init__(self) -> None:
         _check_common(self)
@@ -320,10 +325,12 @@ class ContinuousConfig:
             raise ConfigError("critic_lr", f"must be a number, got {self.critic_lr!r}")
         if self.entropy_coef < 0:
             raise ConfigError("entropy_coef", f"must be >= 0, got {self.entropy_coef}")
-        if self.ppo_target_kl is not None and (
-            isinstance(self.ppo_target_kl, bool) or not isinstance(self.ppo_target_kl, (int, float))
-        ):
-            raise ConfigError("ppo_target_kl", f"must be a number, got {self.ppo_target_kl!r}")
+        for name in ("ppo_target_kl", "ppo_max_grad_norm"):
+            value = getattr(self, name)
+            if value is not None and (
+                isinstance(value, bool) or not isinstance(value, (int, float))
+            ):
+                raise ConfigError(name, f"must be a number, got {value!r}")
 
 
 CellConfig = FrozenLakeConfig | ContinuousConfig

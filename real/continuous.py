@@ -195,6 +195,7 @@ def build_agent(
         entropy_coef=cfg.entropy_coef,
         cut_bootstrap=cfg.cut_bootstrap,
         target_kl=cfg.ppo_target_kl,
+        max_grad_norm=cfg.ppo_max_grad_norm,
     )
     adv = None
     if adversary if adversary is not None else cfg.variant == "real":

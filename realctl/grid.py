@@ -155,6 +155,7 @@ ADDED_FIELDS: dict[str, dict[str, Any]] = {
         "critic_lr": None,
         "entropy_coef": 0.0,
         "ppo_target_kl": None,
+        "ppo_max_grad_norm": None,
     },
 }
 DEVICES = ("cpu", "cuda", "auto")

@@ -254,6 +254,7 @@ class PPO:
         entropy_coef: float = 0.0,
         cut_bootstrap: str = "next_value",
         target_kl: float | None = None,
+        max_grad_norm: float | None = None,
     ) -> None:
         self.policy = Policy(
             obs_dim,
@@ -278,10 +279,13 @@ class PPO:
             ]
         self.opt = torch.optim.Adam(groups, lr=lr)
         self.entropy_coef, self.cut_bootstrap = entropy_coef, cut_bootstrap
-        self.target_kl = target_kl
+        self.target_kl, self.max_grad_norm = target_kl, max_grad_norm
         self.clip, self.epochs, self.minibatch = clip, epochs, minibatch
         self.gamma, self.lam, self.gen, self.device = gamma, lam, generator, device
         self.ret_stat = RunningStat()
+
+    def _params(self) -> list[torch.Tensor]:
+        return [*self.policy.parameters(), *self.critic.parameters()]
 
     @torch.no_grad()
     def act(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -353,6 +357,8 @@ class PPO:
                     loss = loss - self.entropy_coef * ent.mean()
                 self.opt.zero_grad(set_to_none=True)
                 loss.backward()
+                if self.max_grad_norm is not None:  # one norm over policy and critic (CleanRL)
+                    nn.utils.clip_grad_norm_(self._params(), self.max_grad_norm)
                 self.opt.step()
                 steps += 1
             if stop:

@@ -63,6 +63,8 @@ def test_defaults_are_the_neutral_values() -> None:
         ({"entropy_coef": -0.01}, "entropy_coef"),
         ({"ppo_target_kl": 0.0}, "ppo_target_kl"),
         ({"ppo_target_kl": "0.02"}, "ppo_target_kl"),
+        ({"ppo_max_grad_norm": 0.0}, "ppo_max_grad_norm"),
+        ({"ppo_max_grad_norm": True}, "ppo_max_grad_norm"),
     ],
 )
 def test_bad_value_names_the_field(kw: dict, field: str) -> None:

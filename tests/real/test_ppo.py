@@ -156,3 +156,21 @@ def test_target_kl_stops_the_update_early() -> None:
     assert 1 <= out_capped["steps"] < 20
     assert out_capped["kl"] < 3 * 0.003 < out_free["kl"]  # stopped near 1.5 x target
     assert all(math.isfinite(v) for v in out_capped.values())
+
+
+def test_max_grad_norm_bounds_each_step_and_none_is_the_thesis() -> None:
+    """The gradient a step applies (left on the parameters by the last step) has at most the
+    clip's norm over policy and critic together; a clip never reached changes nothing."""
+    runs = {m: _gauss_ppo(max_grad_norm=m) for m in (None, 1e-3, 1e6)}
+    out = {m: ppo.update(_gauss_batch(ppo)) for m, ppo in runs.items()}
+
+    def grad_norm(ppo: PPO) -> float:
+        grads = [p.grad for p in ppo._params() if p.grad is not None]
+        return float(torch.linalg.vector_norm(torch.stack([g.norm() for g in grads])))
+
+    assert grad_norm(runs[None]) > 1e-2  # the free update's last gradient is far larger
+    assert grad_norm(runs[1e-3]) <= 1e-3 * (1 + 1e-5)
+    assert out[1e-3] != out[None]  # clipping changed the update (Adam is not blind to it)
+    assert out[1e6] == out[None]
+    for a, b in zip(runs[1e6].policy.parameters(), runs[None].policy.parameters(), strict=True):
+        assert torch.equal(a, b)

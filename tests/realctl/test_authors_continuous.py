@@ -15,7 +15,12 @@ ROOT = Path(__file__).resolve().parents[2]
 # code's separate actor/critic rates and entropy bonus; model_action only acts on Pendulum.
 EARLIER_COMMIT = {"critic_lr", "entropy_coef"}
 NEUTRAL = ADDED_FIELDS["continuous"]
-SWITCHES = set(NEUTRAL) - {"precision", "model", "bootstrap", "ppo_target_kl"}  # beyond the thesis
+SWITCHES = set(NEUTRAL) - {
+    "model",
+    "bootstrap",
+    "ppo_target_kl",
+    "ppo_max_grad_norm",
+}  # beyond the thesis
 
 
 @pytest.fixture(scope="module")
