@@ -4,18 +4,20 @@ from __future__ import annotations
 
 from real.config import CellConfig, ContinuousConfig, FrozenLakeConfig
 from real.rng import Rngs
-from real.sink import MetricsSink
+from real.sink import MetricsSink, RunOutcome
 
 
-def run(cfg: CellConfig, sink: MetricsSink, rngs: Rngs) -> None:
-    """Train one cell to completion, reporting every point to `sink`."""
+def run(cfg: CellConfig, sink: MetricsSink, rngs: Rngs) -> RunOutcome:
+    """Train one cell to completion, reporting every point to `sink`; a CartPole/Pendulum cell
+    stops early where it diverges (`RunOutcome`)."""
     if isinstance(cfg, FrozenLakeConfig):
         from real.frozenlake import run_frozenlake
 
         run_frozenlake(cfg, sink, rngs)
+        return RunOutcome()
     elif isinstance(cfg, ContinuousConfig):
         from real.continuous import run_continuous
 
-        run_continuous(cfg, sink, rngs)
+        return run_continuous(cfg, sink, rngs)
     else:  # pragma: no cover - guarded by the type
         raise TypeError(f"unknown config type {type(cfg).__name__}")

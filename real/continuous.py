@@ -20,6 +20,7 @@ Unlike the authors' code the whole buffer (not its oldest 1000 samples) is used 
 from __future__ import annotations
 
 import io
+import math
 import time
 from collections.abc import Callable
 
@@ -37,7 +38,7 @@ from real.models.gaussian import GaussianEnsemble
 from real.models.precision import resolve as resolve_precision
 from real.planners.ppo import PPO
 from real.rng import Rngs
-from real.sink import MetricsSink
+from real.sink import MetricsSink, RunOutcome
 
 DIAGNOSTIC_POINTS = 2000  # imagined (s, a) rows, taken evenly, for adversary/picks_worst
 
@@ -216,7 +217,19 @@ def build_agent(
     return ensemble, reward_net, ppo, adv
 
 
-def run_continuous(cfg: ContinuousConfig, sink: MetricsSink, rngs: Rngs) -> None:
+# A value of these that is NaN or infinite ends the run at that iteration (`RunOutcome`): a
+# policy or model with non-finite weights stays so, and the rest of the run would only log NaN.
+DIVERGENCE_KEYS = (
+    "eval/return",
+    "model/loss",
+    "reward/loss",
+    "ppo/policy_loss",
+    "ppo/value_loss",
+    "adversary/loss",
+)
+
+
+def run_continuous(cfg: ContinuousConfig, sink: MetricsSink, rngs: Rngs) -> RunOutcome:
     """Train one CartPole/Pendulum cell, logging every iteration's metrics to `sink`.
 
     Logged at step i: eval/return, env/samples, model/loss, reward/loss (last-epoch training
@@ -224,7 +237,9 @@ def run_continuous(cfg: ContinuousConfig, sink: MetricsSink, rngs: Rngs) -> None
     ppo/policy_loss, ppo/value_loss, ppo/entropy, ppo/kl (approximate KL between the policy
     before and after the iteration's update), ppo/steps (its minibatch steps),
     adversary/choice_k, adversary/loss and adversary/picks_worst(_random) ("real" only;
-    real/diagnostics.py), time/<phase> (when cfg.log_timing). `cfg.precision` "auto" is
+    real/diagnostics.py), time/<phase> (when cfg.log_timing). The first iteration where one of
+    DIVERGENCE_KEYS is non-finite is logged and is the last: the returned `RunOutcome` says
+    so. `cfg.precision` "auto" is
     resolved for this machine (real.models.precision.resolve); a caller that records it
     resolves it the same way first.
     At the end: artifact "policy.pt", a dict of state dicts loadable with weights_only=True.
@@ -335,6 +350,14 @@ def run_continuous(cfg: ContinuousConfig, sink: MetricsSink, rngs: Rngs) -> None
                 metrics.update({f"time/{k}": v for k, v in times.times.items()})
             sink.log_metrics(metrics, step=it)
             sink.progress(it, cfg.iterations)
+            bad = tuple(
+                k for k in DIVERGENCE_KEYS if k in metrics and not math.isfinite(metrics[k])
+            )
+            if bad:
+                outcome = RunOutcome(it, bad)
+                break
+        else:
+            outcome = RunOutcome()
     finally:
         env.close()
 
@@ -355,3 +378,4 @@ def run_continuous(cfg: ContinuousConfig, sink: MetricsSink, rngs: Rngs) -> None
     bio = io.BytesIO()
     torch.save(state, bio)
     sink.log_artifact("policy.pt", bio.getvalue())
+    return outcome

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Mapping
+from dataclasses import dataclass
 from typing import Protocol
 
 
@@ -45,3 +46,18 @@ class MemorySink:
     def curve(self, key: str) -> list[float]:
         """Values of one metric in step order."""
         return [v for _, v in sorted(self.metrics.get(key, []))]
+
+
+@dataclass(frozen=True)
+class RunOutcome:
+    """How a cell's loop ended: ran to its last iteration (`diverged_at` None), or stopped at
+    iteration `diverged_at` because the values in `nonfinite` (metric keys) were NaN or
+    infinite there; everything up to and including that iteration was logged."""
+
+    diverged_at: int | None = None
+    nonfinite: tuple[str, ...] = ()
+
+    def describe(self) -> str:
+        if self.diverged_at is None:
+            return "completed"
+        return f"diverged at iteration {self.diverged_at}: {', '.join(self.nonfinite)} non-finite"

@@ -47,13 +47,13 @@ class GridStatus:
     repaired: list[tuple[str, str]]
 
     def counts(self) -> dict[str, int]:
-        out = {k: 0 for k in ("FINISHED", "FAILED", "KILLED", "RUNNING", "MISSING")}
+        out = {k: 0 for k in ("FINISHED", "DIVERGED", "FAILED", "KILLED", "RUNNING", "MISSING")}
         for s in self.states:
             out[s.status] = out.get(s.status, 0) + 1
         return out
 
     def complete(self) -> bool:
-        return all(s.status == "FINISHED" for s in self.states)
+        return all(not s.needs_run for s in self.states)
 
 
 def grid_status(

@@ -42,6 +42,10 @@ TAG_BF16_UNITS = "realctl.bf16_units"
 # FrozenLake: "portable" (kernels giving the same numbers on every x86 CPU kind) or "native
 # (torch AVX512, MKL AUTO)" (realctl/execution/numerics.py).
 TAG_NUMERICS = "realctl.numerics"
+# A FINISHED run that stopped early because its values turned non-finite ("diverged at
+# iteration 23: eval/return, ppo/value_loss non-finite"): `status` shows it DIVERGED, a resume
+# does not rerun it (it would diverge again: cells are deterministic), --force does.
+TAG_DIVERGED = "realctl.diverged"
 
 EPS_NONE = "none"
 

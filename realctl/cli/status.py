@@ -18,12 +18,13 @@ from realctl.cli.common import (
     resolve_tracking_uri,
 )
 from realctl.grid import GridError, load
-from realctl.schema import TAG_FAILURE, TAG_ITERATION, format_eps
+from realctl.schema import TAG_DIVERGED, TAG_FAILURE, TAG_ITERATION, format_eps
 
 INCOMPLETE = 3  # `realctl status`'s exit code when some cell is not finished
 
 STYLE = {
     "FINISHED": "green",
+    "DIVERGED": "magenta",
     "FAILED": "red",
     "KILLED": "yellow",
     "RUNNING": "cyan",
@@ -37,7 +38,7 @@ def status(
     profile: ProfileOpt = None,
     tracking_uri: TrackingOpt = None,
 ) -> None:
-    """Show each cell of a grid: finished, failed, killed, running or missing.
+    """Show each cell of a grid: finished, diverged, failed, killed, running or missing.
 
     Exit 0 when every cell is finished, 3 when some are not (so scripts can tell), 2 on bad
     input or an unreachable store. A read: a store that does not exist is not created.
@@ -70,6 +71,8 @@ def status(
             detail = tags.get(TAG_FAILURE, "") if s.status in ("FAILED", "KILLED") else ""
             if s.status == "RUNNING":
                 detail = f"iteration {tags.get(TAG_ITERATION, '?')}"
+            if s.status == "DIVERGED":
+                detail = tags.get(TAG_DIVERGED, "")
         style = STYLE.get(s.status, "")
         table.add_row(
             s.cell.name,

@@ -49,17 +49,20 @@ STALE_HEARTBEAT_S = 600.0  # for runs of other hosts, where no local lock can te
 # ------------------------------------------------------------------------------ planning
 
 
+DONE_STATES = ("FINISHED", "DIVERGED")
+
+
 @dataclass(frozen=True)
 class CellState:
     """What the store says about one cell: its newest run, or none."""
 
     cell: Cell
-    status: str  # FINISHED, FAILED, KILLED, RUNNING, MISSING
+    status: str  # FINISHED, DIVERGED (finished early, non-finite), FAILED, KILLED, RUNNING, MISSING
     run: Any | None = None
 
     @property
     def needs_run(self) -> bool:
-        return self.status != "FINISHED"
+        return self.status not in DONE_STATES
 
 
 def cell_states(c, exp_id: str | None, cells: Iterable[Cell]) -> list[CellState]:
@@ -76,7 +79,9 @@ def cell_states(c, exp_id: str | None, cells: Iterable[Cell]) -> list[CellState]
         runs.sort(key=lambda r: r.info.start_time, reverse=True)
         finished = [r for r in runs if r.info.status == "FINISHED"]
         if finished:
-            out.append(CellState(cell, "FINISHED", finished[0]))
+            run = finished[0]
+            done = "DIVERGED" if run.data.tags.get(schema.TAG_DIVERGED) else "FINISHED"
+            out.append(CellState(cell, done, run))
         elif runs:
             status = runs[0].info.status
             out.append(CellState(cell, "FAILED" if status == "SCHEDULED" else status, runs[0]))

@@ -87,7 +87,7 @@ def run_spec(spec: dict[str, Any]) -> None:
             # 100-epoch fit and slow it 1.4-1.9x (measured); flushing them to zero changes
             # values below 1e-38 only.
             torch.set_flush_denormal(True)
-        from realctl import store
+        from realctl import schema, store
 
         cfg = build_config(spec["env"], spec["config"])
         c = store.client(spec["tracking_uri"])
@@ -115,7 +115,9 @@ def run_spec(spec: dict[str, Any]) -> None:
         from real.algorithm import run
         from real.rng import Rngs
 
-        run(cfg, sink, Rngs.from_seed(seed))
+        outcome = run(cfg, sink, Rngs.from_seed(seed))
+        if outcome.diverged_at is not None:
+            sink.set_tags({schema.TAG_DIVERGED: outcome.describe()})
     sink.close()
 
 
