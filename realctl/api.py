@@ -3,10 +3,8 @@
 from __future__ import annotations
 
 import shlex
-import subprocess
 import sys
 from dataclasses import dataclass
-from pathlib import Path
 
 from realctl import schema, store
 from realctl.execution.runner import (
@@ -18,25 +16,7 @@ from realctl.execution.runner import (
     repair_stale,
 )
 from realctl.grid import Cell, Experiments
-
-
-def code_version() -> str:
-    """`git describe` of realctl's checkout (``+dirty`` if modified), else the version."""
-    from realctl import __version__
-
-    root = Path(__file__).resolve().parent.parent
-    try:
-        out = subprocess.run(
-            ["git", "describe", "--always", "--dirty=+dirty", "--abbrev=12"],
-            cwd=root,
-            capture_output=True,
-            text=True,
-            timeout=5,
-            check=True,
-        ).stdout.strip()
-        return f"{__version__}+{out}" if out else __version__
-    except (OSError, subprocess.SubprocessError):
-        return __version__
+from realctl.version import code_version
 
 
 @dataclass

@@ -31,23 +31,24 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
+from mlflow import MlflowClient
+from mlflow.entities import Metric, RunTag
 
 from real.config import RobustnessConfig
 from realctl import schema, store
+from realctl.execution.runner import cell_states
 from realctl.grid import Cell, Experiments
+from realctl.report import claims as claims_mod
+from realctl.report import collect as col
+from realctl.report import markdown, provenance
+from realctl.report import robustness as rr
+from realctl.report.output import save_figure
+from realctl.report.robustness import POINT_COLUMNS, STATS, Results
 
 ROBUSTNESS_SCHEMA = 1  # bump when a change makes stored results incomparable
 TAG_PREFIX = "realctl.robustness."
 METRIC_PREFIX = "robustness"
 ARTIFACT_DIR = "robustness"
-STATS = ("nominal", "mean", "worst", "cvar10", "cvar25")
-FROZENLAKE_EXTRA = (
-    "members_robust",
-    "members_optimal",
-    "true_optimal",
-    "sweep_robust",
-    "sweep_optimal",
-)
 
 
 def sweep_spec(rcfg: RobustnessConfig) -> dict[str, Any]:
@@ -91,7 +92,7 @@ def _download(c, run_id: str, name: str) -> bytes:
 
 def evaluate_cell(c, run_id: str, cell: Cell, rcfg: RobustnessConfig):
     """Load the run's final policy artifact and evaluate it over the sweep -> SweepResult."""
-    from real import robustness as rb
+    from real import robustness as rb  # torch: only an evaluation needs it, not a report
 
     if cell.env == "frozenlake":
         data = _download(c, run_id, schema.FROZENLAKE_ARTIFACT)
@@ -110,8 +111,6 @@ def evaluate_cell(c, run_id: str, cell: Cell, rcfg: RobustnessConfig):
 
 def result_metrics(key: str, rcfg: RobustnessConfig, result) -> list[Any]:
     """The MLflow metrics of one evaluated sweep (see the module doc for the layout)."""
-    from mlflow.entities import Metric
-
     now = int(time.time() * 1000)
     out = []
     ny = len(rcfg.values(rcfg.grid2d[1])) if rcfg.grid2d else 0
@@ -128,8 +127,6 @@ def result_metrics(key: str, rcfg: RobustnessConfig, result) -> list[Any]:
 
 def store_result(c, run_id: str, key: str, rcfg: RobustnessConfig, result, extra: dict) -> None:
     """Write metrics, the JSON artifact, then the done tag, onto a (finished) run."""
-    from mlflow.entities import RunTag
-
     metrics = result_metrics(key, rcfg, result)
     for i in range(0, len(metrics), 1000):
         chunk = metrics[i : i + 1000]
@@ -175,8 +172,6 @@ def robustness_pass(
 
     Raises GridError for a bad sweep, StoreError if the store cannot be opened.
     """
-    from realctl.execution.runner import cell_states
-
     rcfg = exps.robustness(grid, profile)
     key = sweep_key(rcfg)
     started = time.perf_counter()
@@ -208,50 +203,9 @@ def robustness_pass(
 
 # -------------------------------------------------------------------------------- reading
 
-POINT_COLUMNS = (
-    "run_id",
-    "variant",
-    "eps",
-    "seed",
-    "kind",
-    "axis",
-    "i",
-    "j",
-    "x",
-    "y",
-    "setting",
-    "mean",
-    "std",
-    "episodes",
-)
-
-
-@dataclass
-class Results:
-    """A grid's stored results on one sweep: `points` one row per (run, point) with
-    `POINT_COLUMNS` (x the value of the swept param, or of the grid's first param; y the second
-    param's, NaN on 1-D points; setting a string key of the full parameter setting); `runs` one
-    row per run with its statistics and extras."""
-
-    grid: str
-    profile: str
-    key: str
-    rcfg: RobustnessConfig
-    points: pd.DataFrame
-    runs: pd.DataFrame
-    nominal: dict[str, float]
-
-    @property
-    def empty(self) -> bool:
-        return self.runs.empty
-
 
 def load_results(tracking_uri: str, grid: str, profile: str, rcfg: RobustnessConfig) -> Results:
     """Read the results of sweep `rcfg` from the FINISHED runs of grid/profile that hold them."""
-    from mlflow import MlflowClient
-
-    from realctl.report import collect as col
-
     key = sweep_key(rcfg)
     c = MlflowClient(tracking_uri)
     point_rows, run_rows = [], []
@@ -335,12 +289,6 @@ def write_grid_report(
 ) -> GridReport | None:
     """Figures (PNG + PDF + CSV + provenance), table and claims CSVs of one grid's results on
     the sweep `rcfg`, under `out`; None (nothing written) when no run holds results."""
-    from realctl.report import claims as claims_mod
-    from realctl.report import collect as col
-    from realctl.report import markdown, provenance
-    from realctl.report import robustness as rr
-    from realctl.report.output import save_figure
-
     res = load_results(tracking_uri, grid, profile, rcfg)
     if res.empty:
         return None

@@ -21,13 +21,13 @@ from __future__ import annotations
 import datetime as _dt
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import pandas as pd
 
 from realctl.report import claims as claims_mod
 from realctl.report import summary as summary_mod
 from realctl.report.provenance import Provenance
+from realctl.report.uri import shown_uri
 
 
 @dataclass
@@ -46,30 +46,6 @@ class GridEntry:
     curves: list[str]
     code_versions: dict[str, int]
     settings: dict[str, str]
-
-
-def shown_uri(uri: str, cwd: Path | None = None, home: Path | None = None) -> str:
-    """The store as REPORT.md names it, without this machine's absolute paths (the report is
-    committed and shared): a sqlite file relative to the working folder (``sqlite:///mlflow.db``),
-    else under ``~``, else ``sqlite:///…/<file>``; a server URI without its user:password@.
-    The provenance sidecars record the same."""
-    from urllib.parse import urlsplit, urlunsplit
-
-    if uri.startswith("sqlite:///"):
-        path = Path(uri.removeprefix("sqlite:///"))
-        if not path.is_absolute():
-            return uri
-        for root, prefix in ((cwd or Path.cwd(), ""), (home or Path.home(), "~/")):
-            try:
-                return "sqlite:///" + prefix + str(path.relative_to(root.resolve()))
-            except ValueError:
-                continue
-        return f"sqlite:///…/{path.name}"
-    parts = urlsplit(uri)
-    if parts.username or parts.password:
-        netloc = parts.hostname + (f":{parts.port}" if parts.port else "")
-        return urlunsplit(parts._replace(netloc=netloc))
-    return uri
 
 
 def _seeds(seeds: Sequence[int]) -> str:

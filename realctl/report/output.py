@@ -16,6 +16,7 @@ import pandas as pd
 from realctl.report import provenance
 from realctl.report.collect import Curve
 from realctl.report.figures import FigureResult
+from realctl.version import code_version
 
 IMAGE_FORMATS = ("png", "pdf")
 
@@ -85,8 +86,6 @@ def write_audited_figure(
     those drawn (default: every curve of ``df``); ``report_version`` defaults to this code's."""
     by_curve, version_warning = provenance.audit(df, records, curves)
     if report_version is None:
-        from realctl.api import code_version
-
         report_version = code_version()
     prov = provenance.build(
         name,

@@ -28,6 +28,7 @@ import pandas as pd
 
 from realctl.report.collect import Curve, ReportError, curves_in, select_curve
 from realctl.report.plots import curve_label
+from realctl.report.uri import shown_uri
 
 # Params that may differ between the runs of one curve: the seed is what a curve averages over.
 IGNORED_PARAMS = ("seed", "device")  # device: where it ran, not what it computed
@@ -195,12 +196,10 @@ def build(
 ) -> Provenance:
     """A `Provenance` for output ``name`` from the runs of each curve.
 
-    The store is recorded as REPORT.md names it (`markdown.shown_uri`: relative to the working
+    The store is recorded as REPORT.md names it (`uri.shown_uri`: relative to the working
     folder or ``~``, no password): figures and their sidecars are committed and shared, and
     must not carry this machine's paths.
     """
-    from realctl.report.markdown import shown_uri
-
     ids = sorted({r for rs in runs_by_curve.values() for r in rs})
     versions = records.loc[records["run_id"].isin(ids), "code_version"]
     return Provenance(

@@ -1,6 +1,7 @@
-"""Robustness under shifted physics (issue 13): table, claims and figures from stored results.
+"""Robustness under shifted physics: table, claims and figures from stored results.
 
-Input: `realctl.robustness.Results` (points and per-run statistics read from the runs).
+Input: `Results` (points and per-run statistics, read from the runs by
+`realctl.robustness.load_results`).
 
 - `table`: per instance (REAL eps, baseline) the mean and std over seeds of each seed's nominal
   return, mean over the sweep, worst case and CVaR of the worst 10% / 25% of the sweep's
@@ -19,6 +20,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
@@ -26,11 +28,59 @@ from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
 
+from real.config import RobustnessConfig
 from realctl.report import claims as claims_mod
 from realctl.report.collect import Curve, curves_in, select_curve
 from realctl.report.figures import FigureResult
 from realctl.report.plots import aggregate, curve_color, curve_label, label_ax, style_ax
-from realctl.robustness import FROZENLAKE_EXTRA, STATS, Results
+
+# The statistics `real.robustness.sweep_stats` gives every run (stored by `realctl.robustness`),
+# and FrozenLake's exact robust values beside them.
+STATS = ("nominal", "mean", "worst", "cvar10", "cvar25")
+FROZENLAKE_EXTRA = (
+    "members_robust",
+    "members_optimal",
+    "true_optimal",
+    "sweep_robust",
+    "sweep_optimal",
+)
+POINT_COLUMNS = (
+    "run_id",
+    "variant",
+    "eps",
+    "seed",
+    "kind",
+    "axis",
+    "i",
+    "j",
+    "x",
+    "y",
+    "setting",
+    "mean",
+    "std",
+    "episodes",
+)
+
+
+@dataclass
+class Results:
+    """A grid's stored results on one sweep: `points` one row per (run, point) with
+    `POINT_COLUMNS` (x the value of the swept param, or of the grid's first param; y the second
+    param's, NaN on 1-D points; setting a string key of the full parameter setting); `runs` one
+    row per run with its statistics and extras."""
+
+    grid: str
+    profile: str
+    key: str
+    rcfg: RobustnessConfig
+    points: pd.DataFrame
+    runs: pd.DataFrame
+    nominal: dict[str, float]
+
+    @property
+    def empty(self) -> bool:
+        return self.runs.empty
+
 
 BASELINE: Curve = ("mean", None)
 ENV_TITLES = {"frozenlake": "FrozenLake", "cartpole": "CartPole", "pendulum": "Pendulum"}

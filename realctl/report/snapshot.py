@@ -18,6 +18,7 @@ from realctl.report import collect as col
 from realctl.report import figures, provenance
 from realctl.report.output import Written, write_figure
 from realctl.report.plots import curve_label
+from realctl.version import code_version
 
 
 @dataclass
@@ -106,8 +107,6 @@ def write_fig3(
     + CSV + provenance; the warning says when the snapshot shown is not at ``samples``."""
     records = col.run_records(tracking_uri, grid, profile)
     if report_version is None:
-        from realctl.api import code_version
-
         report_version = code_version()
     f3 = build_fig3(
         tracking_uri,

@@ -19,6 +19,7 @@ from realctl.report import collect as col
 from realctl.report import figures, provenance
 from realctl.report import summary as summary_mod
 from realctl.report.output import write_table
+from realctl.version import code_version
 
 THESIS_GRIDS = ("frozenlake", "cartpole", "pendulum")
 
@@ -96,8 +97,6 @@ def write_grids_table(
 
 def _report_version(report_version: str | None) -> str:
     if report_version is None:
-        from realctl.api import code_version
-
         return code_version()
     return report_version
 

@@ -247,7 +247,7 @@ def test_a_field_added_since_a_run_stands_for_its_neutral_value():
 
 
 def test_report_md_names_its_store_without_this_machines_paths(store, everything, tmp_path):
-    from realctl.report.markdown import shown_uri
+    from realctl.report.uri import shown_uri
 
     out, _ = everything
     text = (out / "REPORT.md").read_text()

@@ -10,7 +10,7 @@ import pytest
 
 from real.config import default_robustness
 from realctl.report import robustness as rr
-from realctl.robustness import STATS, Results
+from realctl.report.robustness import STATS, Results
 
 
 def _results() -> Results:
