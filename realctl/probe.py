@@ -10,12 +10,13 @@ from __future__ import annotations
 import os
 import time
 from dataclasses import dataclass
-from typing import Literal
-
-import numpy as np
+from typing import TYPE_CHECKING, Literal
 
 from real.config import ConfigError, _check_common
 from real.sink import MetricsSink
+
+if TYPE_CHECKING:  # numpy only names the rng's type: realctl.grid (and so the CLI) imports this
+    import numpy as np
 
 
 @dataclass(frozen=True)

@@ -8,6 +8,8 @@ moved into a function still closes a cycle at run time, so "dodging" one that wa
 from __future__ import annotations
 
 import ast
+import subprocess
+import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -127,9 +129,10 @@ def find_cycles(graph: dict[str, dict[str, int]]) -> list[list[str]]:
 
 
 def _describe(graph: dict[str, dict[str, int]], cycle: list[str]) -> str:
-    return " -> ".join(
-        f"{a} (line {graph[a][b]})" for a, b in zip(cycle, cycle[1:], strict=False)
-    ) + f" -> {cycle[-1]}"
+    return (
+        " -> ".join(f"{a} (line {graph[a][b]})" for a, b in zip(cycle, cycle[1:], strict=False))
+        + f" -> {cycle[-1]}"
+    )
 
 
 def test_no_import_cycle_among_the_packages():
@@ -175,3 +178,35 @@ def test_the_report_layer_does_not_import_the_plain_functions_or_the_cli():
         if t.startswith(above)
     ]
     assert not bad, bad
+
+
+# rich is left out: typer draws --help with it
+HEAVY = ("torch", "mlflow", "pandas", "matplotlib", "numpy", "scipy")
+
+
+def test_the_cli_entry_point_imports_nothing_heavy():
+    """`realctl --help` and `--version` import only typer and realctl's own light modules; a
+    command imports what it needs when it runs (mlflow alone is seconds of imports)."""
+    code = (
+        "import sys, realctl.cli.main\n"
+        f"print(sorted({{m.split('.')[0] for m in sys.modules}} & set({HEAVY!r})))\n"
+    )
+    res = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, check=True
+    )
+    assert res.stdout.strip() == "[]", res.stdout + res.stderr
+
+
+def test_help_and_version_answer_without_importing_anything_heavy():
+    """The same through the real entry point: --help of the app and of a command, --version."""
+    for args in (["--help"], ["run", "--help"], ["report", "fig2", "--help"], ["--version"]):
+        code = (
+            "import sys\n"
+            "from realctl.cli.main import app\n"
+            f"try:\n    app({args!r})\n"
+            "except SystemExit as e:\n    code = e.code\n"
+            f"heavy = sorted({{m.split('.')[0] for m in sys.modules}} & set({HEAVY!r}))\n"
+            "print('HEAVY', heavy, code, file=sys.stderr)\n"
+        )
+        res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT)
+        assert "HEAVY [] 0" in res.stderr, (args, res.stdout[-500:], res.stderr[-2000:])

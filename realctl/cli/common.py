@@ -9,6 +9,8 @@ from typing import Annotated
 
 import typer
 
+# Imports inside the commands are local for start-up time (realctl/cli/__init__.py).
+
 DEFAULT_TRACKING_URI = "sqlite:///mlflow.db"
 
 ConfigOpt = Annotated[
@@ -82,6 +84,17 @@ def resolve_tracking_uri(uri: str | None) -> str:
         path = Path(uri.removeprefix("sqlite:///"))
         uri = "sqlite:///" + str(path.resolve())
     return uri
+
+
+def read_errors() -> tuple[type[Exception], ...]:
+    """What a reading command turns into one line and exit 2: realctl's report errors and
+    MLflow's. For an ``except`` clause: evaluated once an exception is raised, by when the
+    command has imported MLflow (importing it here would slow every `realctl` call)."""
+    from mlflow.exceptions import MlflowException
+
+    from realctl.report.collect import ReportError
+
+    return (ReportError, MlflowException)
 
 
 def fail(message: str, code: int = 2) -> typer.Exit:

@@ -6,7 +6,6 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
-from mlflow.exceptions import MlflowException
 
 from realctl import schema
 from realctl.cli.common import (
@@ -16,9 +15,11 @@ from realctl.cli.common import (
     TrackingOpt,
     error_line,
     fail,
+    read_errors,
     resolve_store_and_profile,
 )
-from realctl.report import collect as col
+
+# Imports inside the commands are local for start-up time (realctl/cli/__init__.py).
 
 
 def export(
@@ -36,6 +37,8 @@ def export(
     (eps empty for the mean baseline); a grid with a [sweep] adds ``sweep`` (the combination's
     label) and one column per swept field. Filter on status to keep finished runs only.
     """
+    from realctl.report import collect as col
+
     del config  # accepted for symmetry with the other commands
     uri = None
     try:
@@ -45,7 +48,7 @@ def export(
             exp = schema.experiment_name(grid, profile)
             raise col.NoRunsError(f"no runs with metrics in experiment {exp!r} at {uri}")
         df = col.export_frame(df, col.sweep_table(uri, grid, profile))
-    except (col.ReportError, MlflowException) as exc:
+    except read_errors() as exc:
         raise fail(error_line(exc, uri, (grid,), profile)) from None
     out.parent.mkdir(parents=True, exist_ok=True)
     df.to_csv(out, index=False)

@@ -19,7 +19,7 @@ app = typer.Typer(
 
 def _version(value: bool) -> None:
     if value:
-        from realctl.api import code_version
+        from realctl.version import code_version
 
         typer.echo(f"realctl {code_version()}")
         raise typer.Exit()

@@ -11,15 +11,13 @@ runs differ in a param other than the seed is refused. They live under `realctl.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import os
 from enum import StrEnum
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import click
-import matplotlib
 import typer
-from mlflow.exceptions import MlflowException
 from typer.core import TyperGroup
 
 from realctl.cli.common import (
@@ -33,17 +31,21 @@ from realctl.cli.common import (
     TrackingOpt,
     error_line,
     fail,
+    read_errors,
     resolve_multi_grid_store,
     resolve_store_and_profile,
     resolve_tracking_uri,
 )
-from realctl.report import collect as col
-from realctl.report import figures
-from realctl.report.output import Written
+
+# Imports inside the commands are local for start-up time (realctl/cli/__init__.py).
+
+if TYPE_CHECKING:
+    from realctl.report.output import Written
 
 # Headless: figures are files, never windows. The figures build Figure objects without pyplot,
-# so this only matters if something imports pyplot later.
-matplotlib.use("Agg")
+# so this only matters if something imports pyplot later. Set for matplotlib to read when a
+# command imports it: importing it here would cost every `realctl` call, --help included.
+os.environ["MPLBACKEND"] = "Agg"
 
 # `realctl report --help` lists the commands in the thesis's figure order, then the tables.
 COMMAND_ORDER = (
@@ -95,8 +97,8 @@ def _echo_written(written: Written) -> None:
 
 def _curve_command(
     name: str,
-    build: Callable[..., figures.FigureResult],
-    metric: str | tuple[str, ...],
+    build: str,
+    metric: str,
     *,
     grid: str,
     profile: str | None,
@@ -106,6 +108,9 @@ def _curve_command(
     tracking_uri: str | None,
     config: Path | None,
 ) -> None:
+    """One curve figure: `build` and `metric` name the function and the metric constant of
+    `realctl.report.figures` (imported here, when the command runs)."""
+    from realctl.report import figures
     from realctl.report.curve_figure import write_curve_figure
 
     uri = None
@@ -113,8 +118,8 @@ def _curve_command(
         uri, profile = resolve_store_and_profile(tracking_uri, grid, profile)
         written = write_curve_figure(
             name,
-            build,
-            metric,
+            getattr(figures, build),
+            getattr(figures, metric),
             tracking_uri=uri,
             grid=grid,
             profile=profile,
@@ -123,7 +128,7 @@ def _curve_command(
             fmt=fmt.value,
             config=config,
         )
-    except (col.ReportError, MlflowException) as exc:
+    except read_errors() as exc:
         raise fail(error_line(exc, uri, (grid,), profile)) from None
     _echo_written(written)
 
@@ -141,8 +146,8 @@ def fig2(
     """FrozenLake return vs samples: (a) REAL eps 0/0.3/0.6/0.9, (b) eps=0.3 vs baseline."""
     _curve_command(
         "fig2",
-        figures.fig2,
-        figures.RETURN,
+        "fig2",
+        "RETURN",
         grid=grid,
         profile=profile,
         band=band,
@@ -166,8 +171,8 @@ def cosine(
     """FrozenLake: the models' cosine similarity to the true dynamics vs samples, every instance."""
     _curve_command(
         "cosine",
-        figures.cosine,
-        figures.COSINE,
+        "cosine",
+        "COSINE",
         grid=grid,
         profile=profile,
         band=band,
@@ -191,8 +196,8 @@ def fig4(
     """CartPole return vs iteration: (a) REAL eps 0/0.3/0.6/0.9, (b) eps=0 vs baseline."""
     _curve_command(
         "fig4",
-        figures.fig4,
-        figures.RETURN,
+        "fig4",
+        "RETURN",
         grid=grid,
         profile=profile,
         band=band,
@@ -216,8 +221,8 @@ def fig5(
     """Pendulum return vs iteration: (a) REAL eps 0/0.3/0.6/0.9, (b) eps=0 vs baseline."""
     _curve_command(
         "fig5",
-        figures.fig5,
-        figures.RETURN,
+        "fig5",
+        "RETURN",
         grid=grid,
         profile=profile,
         band=band,
@@ -245,8 +250,8 @@ def adversary(
     """
     _curve_command(
         f"adversary_{grid}",
-        figures.adversary,
-        figures.ADVERSARY_METRICS,
+        "adversary",
+        "ADVERSARY_METRICS",
         grid=grid,
         profile=profile,
         band=band,
@@ -293,7 +298,7 @@ def fig3(
             out=out or Path("figures") / profile,
             fmt=fmt.value,
         )
-    except (col.ReportError, MlflowException) as exc:
+    except read_errors() as exc:
         raise fail(error_line(exc, uri, (grid,), profile)) from None
     _echo_written(written)
 
@@ -348,7 +353,7 @@ def ablation(
         )
     except GridError as exc:
         raise fail(str(exc)) from None
-    except (col.ReportError, MlflowException) as exc:
+    except read_errors() as exc:
         raise fail(str(exc).splitlines()[0] if str(exc) else type(exc).__name__) from None
     typer.echo(ablation_mod.markdown_table(written.result.data))
     _echo_written(written)
@@ -423,7 +428,7 @@ def claims(
     try:
         uri, profile = resolve_multi_grid_store(tracking_uri, profile, require_runs=True)
         res = write_claims(uri, profile, out or Path("figures") / profile, settings)
-    except (col.ReportError, MlflowException) as exc:
+    except read_errors() as exc:
         raise fail(error_line(exc, uri, None, profile)) from None
     typer.echo(claims_mod.format_text(res.results, settings))
     for warning in res.warnings:
@@ -449,7 +454,7 @@ def summary(
     try:
         uri, profile = resolve_multi_grid_store(tracking_uri, profile)
         res = write_summary(uri, profile, out or Path("figures") / profile, band=band.value)
-    except (col.ReportError, MlflowException) as exc:
+    except read_errors() as exc:
         raise fail(error_line(exc, uri, None, profile)) from None
     typer.echo(summary_mod.markdown_table(res.table))
     for grid, why in res.missing.items():
@@ -474,7 +479,7 @@ def all_(
         res = report_all(
             uri, profile, out or Path("figures") / profile, band=band.value, config=config
         )
-    except (col.ReportError, MlflowException) as exc:
+    except read_errors() as exc:
         raise fail(error_line(exc, uri, None, profile)) from None
     echo_all(res)
 
@@ -514,8 +519,9 @@ def compare_cmd(
     Profile A is --profile (default: paper); the bf16 precision check is
     `--profile precision_bf16 --against precision_fp32` (docs/REPRODUCTION.md).
     """
-    from realctl.api import code_version
+    from realctl.report import collect as col
     from realctl.report import compare as cmp
+    from realctl.version import code_version
 
     profile = profile or DEFAULT_PROFILE
     uri = resolve_tracking_uri(tracking_uri)
@@ -532,7 +538,7 @@ def compare_cmd(
             band=band.value,
             report_version=code_version(),
         )
-    except (col.ReportError, MlflowException) as exc:
+    except read_errors() as exc:
         raise fail(str(exc).splitlines()[0] if str(exc) else type(exc).__name__) from None
     for path in res.paths:
         typer.echo(f"wrote {path}")

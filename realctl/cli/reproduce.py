@@ -20,6 +20,8 @@ from realctl.cli.common import (
 from realctl.cli.report import echo_all
 from realctl.grid import GridError, load
 
+# Imports inside the commands are local for start-up time (realctl/cli/__init__.py).
+
 
 def reproduce(
     profile: Annotated[

@@ -5,7 +5,6 @@ from __future__ import annotations
 from pathlib import Path
 
 import typer
-from mlflow.exceptions import MlflowException
 
 from realctl.cli.common import (
     Band,
@@ -16,9 +15,12 @@ from realctl.cli.common import (
     ProfileOpt,
     TrackingOpt,
     fail,
+    read_errors,
     resolve_tracking_uri,
 )
 from realctl.grid import GridError, load
+
+# Imports inside the commands are local for start-up time (realctl/cli/__init__.py).
 
 
 def robustness(
@@ -36,12 +38,12 @@ def robustness(
     Resumes: a cell already evaluated on the same sweep is skipped; a changed sweep is stored
     beside the old one.
     """
-    from realctl.api import code_version
     from realctl.report import collect as col
     from realctl.report import robustness as rr
     from realctl.reproduce import fmt_seconds
     from realctl.robustness import robustness_pass, write_grid_report
     from realctl.store import StoreError
+    from realctl.version import code_version
 
     profile = profile or "paper"
     try:
@@ -74,7 +76,7 @@ def robustness(
             band=band.value,
             report_version=version,
         )
-    except (col.ReportError, StoreError, MlflowException) as exc:
+    except (*read_errors(), StoreError) as exc:
         raise fail(str(exc).splitlines()[0] if str(exc) else type(exc).__name__) from None
     if rep is None:  # pragma: no cover - the pass just stored results
         raise fail("no results to report")

@@ -5,8 +5,6 @@ from __future__ import annotations
 import shlex
 
 import typer
-from rich.console import Console
-from rich.table import Table
 
 from realctl.cli.common import (
     DEFAULT_PROFILE,
@@ -19,6 +17,8 @@ from realctl.cli.common import (
 )
 from realctl.grid import GridError, load
 from realctl.schema import TAG_FAILURE, TAG_ITERATION, format_eps
+
+# Imports inside the commands are local for start-up time (realctl/cli/__init__.py).
 
 INCOMPLETE = 3  # `realctl status`'s exit code when some cell is not finished
 
@@ -42,6 +42,9 @@ def status(
     Exit 0 when every cell is finished, 3 when some are not (so scripts can tell), 2 on bad
     input or an unreachable store. A read: a store that does not exist is not created.
     """
+    from rich.console import Console
+    from rich.table import Table
+
     from realctl.api import grid_status
 
     profile = profile or DEFAULT_PROFILE

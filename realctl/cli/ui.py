@@ -24,13 +24,14 @@ import subprocess
 import sys
 import tempfile
 import time
-import urllib.request
 from pathlib import Path
 from typing import Annotated
 
 import typer
 
 from realctl.cli.common import TrackingOpt, fail, resolve_tracking_uri
+
+# Imports inside the commands are local for start-up time (realctl/cli/__init__.py).
 
 SHARED_VIEW_PREFIX = "mlflow.sharedViewState."
 VIEW_RUNS = "realctl-runs"
@@ -155,6 +156,8 @@ def ui(
 
 
 def _ready(url: str) -> bool:
+    import urllib.request  # 0.1 s of imports (ssl, http): only `ui` needs it, not every call
+
     try:
         with urllib.request.urlopen(url + "/health", timeout=2) as resp:
             return resp.status == 200
