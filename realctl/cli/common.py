@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import re
 from enum import StrEnum
 from pathlib import Path
 from typing import Annotated
@@ -84,6 +85,30 @@ def resolve_tracking_uri(uri: str | None) -> str:
         path = Path(uri.removeprefix("sqlite:///"))
         uri = "sqlite:///" + str(path.resolve())
     return uri
+
+
+def usage_line(exc: Exception) -> str:
+    """A command-line usage error (click's, raised while parsing) as one line in the form of
+    realctl's own errors (``realctl report fig2: --band: 'iqr' is not one of ...``), where
+    Typer prints the usage, a hint and a boxed message."""
+    ctx = getattr(exc, "ctx", None)
+    where = ctx.command_path if ctx is not None else "realctl"
+    kind = type(exc).__name__
+    if kind == "NoSuchOption" and ctx is not None:
+        opts = [o for p in ctx.command.get_params(ctx) for o in p.opts[:1] if o != "--help"]
+        name = getattr(exc, "option_name", "?")
+        return f"{where}: no option {name} (its options: {', '.join(opts)})"
+    msg = exc.format_message() if hasattr(exc, "format_message") else str(exc)
+    unknown = re.match(r"No such command '(.*)'\.", msg)  # then click's own "Did you mean"
+    if unknown and ctx is not None and hasattr(ctx.command, "list_commands"):
+        cmds = ", ".join(ctx.command.list_commands(ctx))
+        return f"{where}: no command {unknown[1]!r} (its commands: {cmds})"
+    missing = re.fullmatch(r"Missing option '([^']+)'.*", msg)
+    if missing:
+        return f"{where}: missing option {missing[1]} (required)"
+    # "Invalid value for '--band' / '-b': Value error, 'iqr' is ..." -> "--band: 'iqr' is ..."
+    msg = re.sub(r"^Invalid value for '([^']+)'(?: / '[^']+')*: ", r"\1: ", msg)
+    return f"{where}: {msg.replace('Value error, ', '')}"
 
 
 def read_errors() -> tuple[type[Exception], ...]:

@@ -188,3 +188,34 @@ def test_a_new_store_prints_none_of_mlflows_info_lines(tmp_path):
     assert (tmp_path / "mlflow.db").exists()
     out = res.stdout + res.stderr
     assert "Creating initial MLflow database tables" not in out and " INFO " not in out, out
+
+
+USAGE_CASES = [
+    (["export", "--grid", "frozenlake"], "realctl export: missing option --out"),
+    (["report", "fig2", "--band", "iqr"], "--band: 'iqr' is not one of 'std', 'sem', 'ci95'"),
+    (["report", "fig4", "--format", "jpg"], "--format: 'jpg' is not one of 'png', 'pdf', 'svg'"),
+    (["status", "--eps", "0.3"], "realctl status: no option --eps (its options: --grid,"),
+    (["run", "--grid", "frozenlake", "--jobs", "x"], "realctl run: --jobs: "),
+    (["report", "fig9"], "realctl report: no command 'fig9' (its commands: fig2, fig3"),
+    (["--bogus"], "realctl: no option --bogus"),
+]
+
+
+@pytest.mark.parametrize(("args", "words"), USAGE_CASES, ids=[c[1] for c in USAGE_CASES])
+def test_usage_errors_are_one_line_on_stderr(tmp_path, monkeypatch, args, words):
+    """What Typer would print as a usage line, a hint and a boxed message is one line on
+    stderr, in realctl's own wording, with exit 2 (the README's promise for bad input)."""
+    monkeypatch.chdir(tmp_path)
+    res = cli.invoke(app, args)
+    assert res.exit_code == 2, res.output
+    assert res.stdout == ""
+    lines = res.stderr.splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: "), res.stderr
+    assert words in lines[0]
+    assert "Value error" not in lines[0] and "Possible options" not in lines[0]
+    assert not (tmp_path / "mlflow.db").exists()
+
+
+def test_no_arguments_still_prints_the_help():
+    res = cli.invoke(app, ["report"])
+    assert res.exit_code == 2 and "fig2" in res.output and "error" not in res.output
