@@ -40,7 +40,7 @@ def status(
     """Show each cell of a grid: finished, failed, killed, running or missing.
 
     Exit 0 when every cell is finished, 3 when some are not (so scripts can tell), 2 on bad
-    input or an unreachable store. A read: a store that does not exist is not created.
+    input or a store that does not exist or does not answer (a read creates no store).
     """
     from rich.console import Console
     from rich.table import Table
@@ -54,11 +54,15 @@ def status(
     except GridError as err:
         raise fail(str(err)) from None
     uri = resolve_tracking_uri(tracking_uri)
+    from realctl.report.collect import ReportError, check_store
     from realctl.store import StoreError
 
     try:
+        # A store that does not exist is an error, as for every reader: a typo in a store path
+        # must not read as a grid whose cells are all missing.
+        check_store(uri)
         st = grid_status(exps, grid, profile, uri)
-    except StoreError as err:
+    except (ReportError, StoreError) as err:
         raise fail(str(err)) from None
     console = Console()
     for name, reason in st.repaired:

@@ -148,13 +148,31 @@ def test_device_cuda_without_cuda_is_refused_before_any_cell(tmp_path):
     assert not (tmp_path / "mlflow.db").exists()
 
 
-def test_status_of_an_empty_folder_creates_nothing_and_exits_3(tmp_path, monkeypatch):
+def test_status_of_a_missing_store_exits_2_and_creates_nothing(tmp_path, monkeypatch):
+    """A typo in a store path is bad input (exit 2, the store named), as for report/export/ui,
+    not a grid whose cells are all missing (exit 3)."""
     monkeypatch.chdir(tmp_path)
     cfg = write_probe(tmp_path)
+    for extra in ([], ["--tracking-uri", "sqlite:///nope.db"]):
+        res = cli.invoke(app, ["status", "--grid", "probe", "--config", str(cfg), *extra])
+        assert res.exit_code == 2, res.output
+        db = tmp_path / ("nope.db" if extra else "mlflow.db")
+        assert (
+            res.output
+            == f"error: no MLflow store at {db} (run a grid first, or pass --tracking-uri)\n"
+        )
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["experiments.toml"]
+
+
+def test_status_of_an_existing_store_without_the_grid_exits_3(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    cfg = write_probe(tmp_path)
+    from realctl import store
+
+    store.open_store(uri_for(tmp_path))  # a store, but no run of the grid yet
     res = cli.invoke(app, ["status", "--grid", "probe", "--config", str(cfg)])
     assert res.exit_code == 3, res.output  # incomplete grid: every cell missing
     assert "6 missing of 6" in res.output
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["experiments.toml"]
 
 
 def test_version_and_help_texts():
