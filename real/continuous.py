@@ -257,6 +257,7 @@ def run_continuous(cfg: ContinuousConfig, sink: MetricsSink, rngs: Rngs) -> None
             torch.cuda.synchronize(dev)
 
     try:
+        sink.progress(0, cfg.iterations)  # the runner's display knows the length at once
         for it in range(1, cfg.iterations + 1):
             times = _Laps(sync)
             lap = times.lap

@@ -98,7 +98,7 @@ def run_frozenlake(cfg: FrozenLakeConfig, sink: MetricsSink, rngs: Rngs) -> None
 
     All randomness comes from `rngs` (numpy for the env seed, exploration, start states and
     imagination; torch for the models), so the same seed gives the same curves bit for bit.
-    Calls ``sink.progress(i, n)`` after each iteration with i the iterations done (1..n).
+    Calls ``sink.progress(i, n)`` with i the iterations done: 0 before the first, then 1..n.
     """
     facts = frozenlake_facts(cfg)
     true_probs = frozenlake_true_probs(cfg)
@@ -137,6 +137,7 @@ def run_frozenlake(cfg: FrozenLakeConfig, sink: MetricsSink, rngs: Rngs) -> None
             samples=np.int64(samples),
         )
 
+    sink.progress(0, n_iter)  # the runner's display knows the length before the first ends
     for i in range(n_iter):
         samples = i * cfg.steps_per_iter
         # -- 1. evaluate the current tables and models

@@ -20,7 +20,8 @@ class MetricsSink(Protocol):
         ...
 
     def progress(self, iteration: int, total: int) -> None:
-        """Called once per iteration; the runner uses it for its display and heartbeat."""
+        """Called with 0 before the first iteration, then once per iteration done; the runner
+        uses it for its display (the ETA) and heartbeat."""
         ...
 
 

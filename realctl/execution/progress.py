@@ -20,33 +20,77 @@ def _fmt(seconds: float) -> str:
     return f"{h}:{m:02d}:{s:02d}" if h else f"{m}:{s:02d}"
 
 
-def job_eta(job: Job) -> float | None:
+def per_iteration(job: Job, now: float | None = None) -> float | None:
+    """Seconds per iteration from the iterations the cell has reported: the time from its start
+    to its last report over the iterations done (None before the first)."""
     if job.iteration <= 0 or job.total <= 0:
         return None
-    elapsed = time.time() - job.started
-    return elapsed / job.iteration * (job.total - job.iteration)
+    at = job.progress_at or (time.time() if now is None else now)
+    return max(at - job.started, 0.0) / job.iteration
+
+
+def job_eta(job: Job, now: float | None = None) -> float | None:
+    """Seconds left of a running cell, from the iterations it has done.
+
+    The iteration in progress counts as done once it has lasted as long as the mean one, so a
+    long iteration holds the ETA still instead of raising it at every refresh (elapsed / done
+    * left grows with the elapsed time until the next report).
+    """
+    per = per_iteration(job, now)
+    if per is None:
+        return None
+    now = time.time() if now is None else now
+    in_progress = min(max(now - (job.progress_at or now), 0.0), per)
+    return max(per * (job.total - job.iteration) - in_progress, 0.0)
 
 
 class _Clock:
-    """Grid ETA from the mean duration of the cells finished so far."""
+    """Grid ETA: a cell's duration is the mean of the cells finished so far, else what the
+    running cells' iterations project; before any iteration has ended, a lower bound (every
+    iteration at least as long as the first one has run so far)."""
 
     def __init__(self, jobs: int) -> None:
         self.jobs = max(1, jobs)
         self.durations: list[float] = []
         self.t0 = time.time()
 
-    def eta(self, running: list[Job], left: int) -> float | None:
+    def eta(
+        self, running: list[Job], left: int, now: float | None = None
+    ) -> tuple[float, bool] | None:
+        """(seconds, is a lower bound), or None while no cell has said how many iterations."""
+        now = time.time() if now is None else now
+        lower = False
         if self.durations:
-            per = sum(self.durations) / len(self.durations)
+            per_cell = sum(self.durations) / len(self.durations)
         else:
-            guesses = [
-                (time.time() - j.started) / j.iteration * j.total for j in running if j.iteration
-            ]
-            if not guesses:
-                return None
-            per = sum(guesses) / len(guesses)
-        rest = sum(job_eta(j) or per for j in running)
-        return (rest + left * per) / self.jobs
+            seen = [(p, j) for j in running if (p := per_iteration(j, now)) is not None]
+            if seen:
+                per_cell = sum(p * j.total for p, j in seen) / len(seen)
+            else:
+                floors = [(now - j.started) * j.total for j in running if j.total > 0]
+                if not floors:
+                    return None
+                per_cell, lower = sum(floors) / len(floors), True
+        rest = 0.0
+        for j in running:
+            e = job_eta(j, now)
+            rest += e if e is not None else max(per_cell - (now - j.started), 0.0)
+        return (rest + left * per_cell) / self.jobs, lower
+
+
+def _fmt_eta(eta: tuple[float, bool] | None) -> str:
+    if eta is None:
+        return "?"  # only while the cells start: no cell has reported its iterations yet
+    return ("≥" if eta[1] else "") + _fmt(eta[0])
+
+
+def _fmt_job_eta(job: Job, now: float) -> str:
+    e = job_eta(job, now)
+    if e is not None:
+        return _fmt(e)
+    if job.total > 0:  # the first iteration still runs: at least this long per iteration
+        return "≥" + _fmt((now - job.started) * (job.total - 1))
+    return "?"
 
 
 class LiveDisplay:
@@ -88,19 +132,18 @@ class LiveDisplay:
         if now - self._last < 0.25:
             return
         self._last = now
-        eta = self.clock.eta(running, counts["left"])
+        eta = self.clock.eta(running, counts["left"], now)
         head = (
             f"{self.title}: [green]{counts['done']} done[/], {counts['running']} running, "
             f"[red]{counts['failed']} failed[/], {counts['left']} left; "
-            f"elapsed {_fmt(now - self.clock.t0)}, ETA {_fmt(eta) if eta is not None else '?'}"
+            f"elapsed {_fmt(now - self.clock.t0)}, ETA {_fmt_eta(eta)}"
         )
         table = Table(expand=False)
         for col in ("cell", "iteration", "elapsed", "ETA"):
             table.add_column(col)
         for j in running:
             it = f"{j.iteration}/{j.total}" if j.total else "starting"
-            e = job_eta(j)
-            table.add_row(j.cell.name, it, _fmt(now - j.started), _fmt(e) if e is not None else "?")
+            table.add_row(j.cell.name, it, _fmt(now - j.started), _fmt_job_eta(j, now))
         # The status line is its own renderable, as wide as the terminal (a table title wraps
         # at the table's width); on a narrow terminal it is cut with an ellipsis, not wrapped.
         line = Text.from_markup(head, overflow="ellipsis")
@@ -145,12 +188,14 @@ class PlainDisplay:
         if now - self._last < self.every:
             return
         self._last = now
-        eta = self.clock.eta(running, counts["left"])
-        cells = ", ".join(f"{j.cell.name} {j.iteration}/{j.total}" for j in running)
+        eta = self.clock.eta(running, counts["left"], now)
+        cells = ", ".join(
+            f"{j.cell.name} {j.iteration}/{j.total}" if j.total else f"{j.cell.name} starting"
+            for j in running
+        )
         self._print(
             f"{self.title}: {counts['done']} done, {counts['running']} running, "
-            f"{counts['failed']} failed, {counts['left']} left, ETA "
-            f"{_fmt(eta) if eta is not None else '?'} [{cells}]"
+            f"{counts['failed']} failed, {counts['left']} left, ETA {_fmt_eta(eta)} [{cells}]"
         )
 
 

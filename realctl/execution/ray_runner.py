@@ -260,5 +260,10 @@ class RayRunner(LocalRunner):
                 text = run.data.tags.get(schema.TAG_ITERATION, "")
                 if job is not None and "/" in text:
                     i, n = text.split("/", 1)
-                    if i.isdigit() and n.isdigit():
+                    if (
+                        i.isdigit()
+                        and n.isdigit()
+                        and (int(i), int(n)) != (job.iteration, job.total)
+                    ):
                         job.iteration, job.total = int(i), int(n)
+                        job.progress_at = time.time()

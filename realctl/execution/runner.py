@@ -186,6 +186,7 @@ class Job:
     started: float = 0.0
     iteration: int = 0
     total: int = 0
+    progress_at: float = 0.0  # when the cell last reported an iteration (0: not yet)
     stderr_path: Path | None = None
     timed_out: bool = False
     status: str = "PENDING"
@@ -400,6 +401,7 @@ class LocalRunner:
                 with contextlib.suppress(ValueError):
                     i, n = line[len(PROGRESS_PREFIX) :].split()
                     job.iteration, job.total = int(i), int(n)
+                    job.progress_at = time.time()
 
     def _poll(self, job: Job) -> bool:
         assert job.proc is not None

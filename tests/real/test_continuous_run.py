@@ -54,7 +54,7 @@ def test_tiny_run_logs_keys_and_a_loadable_policy(env: str) -> None:
     for key in ADVERSARY_KEYS:
         assert all(0.0 <= v <= 1.0 for v in sink.curve(key)), key
     assert all(v > 0 for v in sink.curve("model/disagreement"))
-    assert sink.iterations == [(1, 2), (2, 2)]
+    assert sink.iterations == [(0, 2), (1, 2), (2, 2)]
     for step in (1, 2):
         total = sum(v for k in adv_keys for s, v in sink.metrics[k] if s == step)
         assert abs(total - 1.0) < 1e-6

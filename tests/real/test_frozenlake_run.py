@@ -52,7 +52,7 @@ def test_real_logs_keys_steps_and_artifacts() -> None:
     assert sink.curve("adversary/picks_worst")[0] == sink.curve("adversary/picks_worst_random")[0]
     choices = np.array([sink.curve(f"adversary/choice_{m}") for m in range(3)])
     np.testing.assert_allclose(choices.sum(0), 1.0)
-    assert sink.iterations == [(1, 3), (2, 3), (3, 3)]
+    assert sink.iterations == [(0, 3), (1, 3), (2, 3), (3, 3)]
 
     assert set(sink.artifacts) == {"frozenlake_100.npz", "frozenlake.npz"}
     for name, samples in (("frozenlake_100.npz", 100), ("frozenlake.npz", 300)):
