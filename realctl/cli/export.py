@@ -34,7 +34,7 @@ def export(
     """Write the tidy CSV of a grid: one row per (run, metric, step), all run statuses.
 
     Columns: grid, profile, env, variant, eps, seed, metric, step, value, run_id, status
-    (eps empty for the mean baseline); a grid with a [sweep] adds ``sweep`` (the combination's
+    (eps empty for the mean baseline); a grid with a sweep adds ``sweep`` (the combination's
     label) and one column per swept field. Filter on status to keep finished runs only.
     """
     from realctl.report import collect as col

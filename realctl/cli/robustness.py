@@ -32,8 +32,8 @@ def robustness(
     band: BandOpt = Band.std,
 ) -> None:
     """Evaluate every FINISHED cell's final policy over the grid's sweep of physical parameters
-    ([robustness.<grid>] in experiments.toml), store the results on each cell's run, and write
-    the robustness figures, table and claims to --out (default figures/<profile>).
+    (the table robustness.<grid> of experiments.toml), store the results on each cell's run, and
+    write the robustness figures, table and claims to --out (default figures/<profile>).
 
     Resumes: a cell already evaluated on the same sweep is skipped; a changed sweep is stored
     beside the old one.

@@ -237,3 +237,39 @@ def test_usage_errors_are_one_line_on_stderr(tmp_path, monkeypatch, args, words)
 def test_no_arguments_still_prints_the_help():
     res = cli.invoke(app, ["report"])
     assert res.exit_code == 2 and "fig2" in res.output and "error" not in res.output
+
+
+def _commands(group, path=()):
+    for name, cmd in group.commands.items():
+        if hasattr(cmd, "commands"):
+            yield from _commands(cmd, (*path, name))
+        else:
+            yield (*path, name), cmd
+
+
+def test_help_texts_keep_every_word_of_the_docstrings():
+    """Typer renders help as rich markup, where "[word]" is a style tag and vanishes: the
+    robustness help read "sweep of physical parameters ( in experiments.toml)". Every
+    bracketed word and every sentence start of each command's help must reach the screen."""
+    import re
+
+    import typer.main
+
+    group = typer.main.get_command(app)
+    checked = 0
+    for path, cmd in _commands(group):
+        res = cli.invoke(app, [*path, "--help"], env={"COLUMNS": "400"})
+        assert res.exit_code == 0, (path, res.output)
+        shown = " ".join(res.output.split())
+        texts = [cmd.help or ""] + [p.help or "" for p in cmd.params]
+        for text in texts:
+            for token in re.findall(r"\[[^\]\s]+\]", text):
+                assert token in shown, (path, token)
+            for para in text.split("\n\n"):
+                words = " ".join(para.split()[:6]).replace("``", "`")
+                if words and "\b" not in para:
+                    assert words.replace("`", "") in shown.replace("`", ""), (path, words)
+        checked += 1
+    assert checked >= 15
+    res = cli.invoke(app, ["robustness", "--help"], env={"COLUMNS": "400"})
+    assert "(the table robustness.<grid> of experiments.toml)" in " ".join(res.output.split())
