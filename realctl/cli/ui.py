@@ -39,9 +39,52 @@ VIEW_CURVES = "realctl-curves"
 _COLUMNS = ["params.`variant`", "params.`eps`", "params.`seed`"]
 
 
+# The chart sections (metric prefixes) in the order the charts view shows them: the thesis's
+# metric first. MLflow sorts sections by name (adversary, env, eval, ...) unless the state says
+# they were reordered; sections not listed (probe, time, robustness/...) follow in its order.
+SECTION_ORDER = ("eval", "model", "adversary", "env", "reward", "ppo")
+FIRST_CHART = "eval/return"
+
+
+def _charts() -> dict[str, object]:
+    """The charts part of a view state: `SECTION_ORDER`, and `FIRST_CHART` first in its section
+    (MLflow adds a chart for every other metric when the page loads: at the end of a section
+    marked reordered, else in name order, which would put eval/learned_return first)."""
+    sections = [
+        {"uuid": f"realctl-{name}", "name": name, "display": True, "isReordered": name == "eval"}
+        for name in SECTION_ORDER
+    ]
+    first = {
+        "uuid": "realctl-eval-return",
+        "type": "LINE",
+        "metricSectionId": "realctl-eval",
+        "isGenerated": True,
+        "deleted": False,
+        "runsCountToCompare": 10,
+        "metricKey": FIRST_CHART,
+        "displayName": FIRST_CHART.split("/")[-1],
+        "lineSmoothness": 0,
+        "xAxisScaleType": "linear",
+        "scaleType": "linear",
+        "range": {},
+        "xAxisKey": "step",
+        "selectedXAxisMetricKey": "",
+        "yAxisKey": "metric",
+        "yAxisExpressions": [],
+        "ignoreOutliers": False,
+        "useGlobalXaxisKey": True,
+        "useGlobalLineSmoothing": True,
+    }
+    return {
+        "isAccordionReordered": True,
+        "compareRunSections": sections,
+        "compareRunCharts": [first],
+    }
+
+
 def view_states() -> dict[str, str]:
     """The experiment tags of realctl's two shared views: {tag key: JSON UI state}."""
-    runs = {"selectedColumns": _COLUMNS, "runsHiddenMode": "SHOW_ALL"}
+    runs = {"selectedColumns": _COLUMNS, "runsHiddenMode": "SHOW_ALL", **_charts()}
     curves = {
         **runs,
         # One group per instance; the charts then draw each group's mean over its seeds.

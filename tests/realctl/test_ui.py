@@ -82,3 +82,24 @@ def test_ui_refuses_a_missing_store_and_a_busy_port_in_one_line(tmp_path_factory
     assert res.output.strip().splitlines() == [
         f"error: port {port} on 127.0.0.1 is in use (pass --port with a free one)"
     ]
+
+
+def test_the_charts_open_on_eval_return():
+    """MLflow sorts chart sections by name (adversary first) unless the view says they were
+    reordered; both views list realctl's sections with eval first, eval/return its first chart,
+    and every metric family realctl logs has its place in that order."""
+    from realctl import schema
+
+    for key in (ui.VIEW_RUNS, ui.VIEW_CURVES):
+        state = json.loads(ui.view_states()[ui.SHARED_VIEW_PREFIX + key])
+        assert state["isAccordionReordered"] is True
+        sections = state["compareRunSections"]
+        assert [s["name"] for s in sections][:2] == ["eval", "model"]
+        assert len({s["uuid"] for s in sections}) == len(sections)
+        (first,) = state["compareRunCharts"]
+        assert first["metricKey"] == "eval/return" and first["type"] == "LINE"
+        eval_section = next(s for s in sections if s["name"] == "eval")
+        # reordered: MLflow appends eval/learned_return after it instead of sorting it first
+        assert first["metricSectionId"] == eval_section["uuid"] and eval_section["isReordered"]
+    logged = {*schema.FROZENLAKE_METRICS, *schema.CONTINUOUS_METRICS, *schema.DIAGNOSTIC_METRICS}
+    assert {m.split("/")[0] for m in logged} <= set(ui.SECTION_ORDER)
