@@ -56,10 +56,17 @@ def build_fig3(
     label = curve_label("real", eps)
     if recs.empty:
         which = "" if seeds is None else f" seed {', '.join(map(str, seeds))}"
-        raise col.NoRunsError(
+        msg = (
             f"no FINISHED run of {label}{which} in experiment "
             f"{schema.experiment_name(grid, prov_kw['profile'])!r}"
         )
+        real = records[records["variant"] == "real"]
+        if real.empty:  # no run of this profile at all: the CLI names the profiles there are
+            raise col.NoRunsError(msg)
+        # The profile has runs, just not this one: name what --eps and --seed can be.
+        has_eps = ", ".join(f"{e:g}" for e in sorted(real["eps"].dropna().unique()))
+        has_seeds = ", ".join(str(int(x)) for x in sorted(real["seed"].unique()))
+        raise col.ReportError(f"{msg}; it has REAL eps {has_eps} and seeds {has_seeds}")
     # The latest run of a seed first, in case a seed was rerun.
     recs = recs.sort_values(["seed", "start_time"], ascending=[True, False])
     for rid, seed in zip(recs["run_id"], recs["seed"], strict=True):

@@ -347,6 +347,21 @@ def test_cli_fig3(store, tmp_path):
     assert res.exit_code == 2 and "frozenlake_900.npz" in res.output
 
 
+def test_cli_fig3_of_an_eps_the_grid_lacks_names_the_eps_it_has(store, tmp_path):
+    """The profile has runs, not of this eps: the line names what --eps and --seed can be,
+    not "the store has profile(s) quick: pass --profile" (a profile is not the problem)."""
+    args = ["report", "fig3", "--tracking-uri", store.uri, "--out", str(tmp_path)]
+    res = runner.invoke(app, [*args, "--eps", "0.5"])
+    assert res.exit_code == 2, res.output
+    lines = [ln for ln in res.output.splitlines() if not ln.startswith("profile:")]
+    assert len(lines) == 1 and "REAL ε=0.5" in lines[0], lines
+    assert lines[0].endswith("it has REAL eps 0, 0.3, 0.6, 0.9 and seeds 0, 1, 2"), lines
+    assert "--profile" not in lines[0]
+    res = runner.invoke(app, [*args, "--profile", "quick", "--seed", "7"])
+    assert res.exit_code == 2 and "it has REAL eps 0 and seeds 0" in res.output, res.output
+    assert not any(tmp_path.iterdir())
+
+
 def test_cli_bad_band_exits_2(store, tmp_path):
     res = runner.invoke(
         app,
