@@ -65,11 +65,17 @@ def status(
     except (ReportError, StoreError) as err:
         raise fail(str(err)) from None
     console = Console()
+    if not console.is_terminal:  # piped or logged: no width to fit, so nothing is cut or wrapped
+        console = Console(width=10_000)
     for name, reason in st.repaired:
         console.print(f"[yellow]repaired stale run {name}[/]: marked FAILED ({reason})")
     table = Table(title=f"{grid}/{profile}  ({uri})", title_justify="left")
-    for col in ("cell", "variant", "eps", "seed", "status", "detail"):
-        table.add_column(col)
+    # A narrow terminal folds the detail, never a cell name ("cartpole-real-eps0…" hid the eps).
+    longest = max((len(s.cell.name) for s in st.states), default=4)
+    table.add_column("cell", no_wrap=True, min_width=longest)
+    for col in ("variant", "eps", "seed", "status"):
+        table.add_column(col, no_wrap=True)
+    table.add_column("detail", overflow="fold")
     for s in st.states:
         detail = ""
         if s.run is not None:
@@ -99,5 +105,6 @@ def status(
             cmd += ["--config", str(config)]
         if tracking_uri:
             cmd += ["--tracking-uri", tracking_uri]
-        console.print("to complete it: " + shlex.join(cmd))
+        # One line to copy: the terminal may wrap it, rich must not break it.
+        console.print("to complete it: " + shlex.join(cmd), soft_wrap=True, markup=False)
         raise typer.Exit(INCOMPLETE)

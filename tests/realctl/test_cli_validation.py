@@ -273,3 +273,25 @@ def test_help_texts_keep_every_word_of_the_docstrings():
     assert checked >= 15
     res = cli.invoke(app, ["robustness", "--help"], env={"COLUMNS": "400"})
     assert "(the table robustness.<grid> of experiments.toml)" in " ".join(res.output.split())
+
+
+def test_piped_status_cuts_no_cell_name_and_breaks_no_command(tmp_path, monkeypatch):
+    """`realctl status | cat` at 60 columns: every cell's full name and the command to run as
+    one line (they were cut to `probe-real-eps0…` and wrapped mid-way)."""
+    monkeypatch.chdir(tmp_path)
+    from realctl import store
+    from realctl.grid import load
+
+    cfg = write_probe(tmp_path)
+    uri = f"sqlite:///{tmp_path / 'a-long-folder-name-for-the-store' / 'mlflow.db'}"
+    (tmp_path / "a-long-folder-name-for-the-store").mkdir()
+    store.open_store(uri)
+    args = ["status", "--grid", "probe", "--config", str(cfg), "--tracking-uri", uri]
+    res = cli.invoke(app, args, env={"COLUMNS": "60"})
+    assert res.exit_code == 3, res.output
+    lines = res.output.splitlines()
+    names = [c.name for c in load(cfg).cells("probe", "paper")]
+    for name in names:
+        assert any(f" {name} " in ln for ln in lines), (name, res.output)
+    (cmd,) = [ln for ln in lines if ln.startswith("to complete it: ")]
+    assert cmd.endswith(f"--tracking-uri {uri}"), res.output
