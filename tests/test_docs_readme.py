@@ -64,3 +64,25 @@ def test_readme_states_the_default_profile_rule():
     text = README.read_text()
     assert "An omitted `--profile` is `paper` for every command" in text
     assert "DESIGN.md" not in text
+
+
+def test_the_library_snippet_runs_on_one_torch_thread(tmp_path):
+    """The README's `real` snippet, as a reader pastes it into a fresh interpreter: it prints a
+    curve, and it sets one torch thread itself (at torch's default it ran 14x slower on a busy
+    2-core machine, and said nothing)."""
+    import os
+    import subprocess
+    import sys
+
+    text = README.read_text().split("## The library", 1)[1]
+    snippet = text.split("```python\n", 1)[1].split("```", 1)[0]
+    code = snippet + "import torch\nprint('threads', torch.get_num_threads())\n"
+    env = {k: v for k, v in os.environ.items() if k != "OMP_NUM_THREADS"}
+    res = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path, env=env
+    )
+    assert res.returncode == 0, res.stderr[-2000:]
+    curve, threads = res.stdout.strip().splitlines()[-2:]
+    assert threads == "threads 1"
+    values = [float(v) for v in curve.strip("[]").split(",")]
+    assert len(values) == 30 and all(0 <= v <= 1 for v in values)
