@@ -5,8 +5,6 @@ from __future__ import annotations
 import shlex
 
 import typer
-from rich.console import Console
-from rich.table import Table
 
 from realctl.cli.common import (
     DEFAULT_PROFILE,
@@ -19,6 +17,8 @@ from realctl.cli.common import (
 )
 from realctl.grid import GridError, load
 from realctl.schema import TAG_DIVERGED, TAG_FAILURE, TAG_ITERATION, format_eps
+
+# Imports inside the commands are local for start-up time (realctl/cli/__init__.py).
 
 INCOMPLETE = 3  # `realctl status`'s exit code when some cell is not finished
 
@@ -41,8 +41,11 @@ def status(
     """Show each cell of a grid: finished, diverged, failed, killed, running or missing.
 
     Exit 0 when every cell is finished, 3 when some are not (so scripts can tell), 2 on bad
-    input or an unreachable store. A read: a store that does not exist is not created.
+    input or a store that does not exist or does not answer (a read creates no store).
     """
+    from rich.console import Console
+    from rich.table import Table
+
     from realctl.api import grid_status
 
     profile = profile or DEFAULT_PROFILE
@@ -52,18 +55,28 @@ def status(
     except GridError as err:
         raise fail(str(err)) from None
     uri = resolve_tracking_uri(tracking_uri)
+    from realctl.report.collect import ReportError, check_store
     from realctl.store import StoreError
 
     try:
+        # A store that does not exist is an error, as for every reader: a typo in a store path
+        # must not read as a grid whose cells are all missing.
+        check_store(uri)
         st = grid_status(exps, grid, profile, uri)
-    except StoreError as err:
+    except (ReportError, StoreError) as err:
         raise fail(str(err)) from None
     console = Console()
+    if not console.is_terminal:  # piped or logged: no width to fit, so nothing is cut or wrapped
+        console = Console(width=10_000)
     for name, reason in st.repaired:
         console.print(f"[yellow]repaired stale run {name}[/]: marked FAILED ({reason})")
     table = Table(title=f"{grid}/{profile}  ({uri})", title_justify="left")
-    for col in ("cell", "variant", "eps", "seed", "status", "detail"):
-        table.add_column(col)
+    # A narrow terminal folds the detail, never a cell name ("cartpole-real-eps0…" hid the eps).
+    longest = max((len(s.cell.name) for s in st.states), default=4)
+    table.add_column("cell", no_wrap=True, min_width=longest)
+    for col in ("variant", "eps", "seed", "status"):
+        table.add_column(col, no_wrap=True)
+    table.add_column("detail", overflow="fold")
     for s in st.states:
         detail = ""
         if s.run is not None:
@@ -95,5 +108,6 @@ def status(
             cmd += ["--config", str(config)]
         if tracking_uri:
             cmd += ["--tracking-uri", tracking_uri]
-        console.print("to complete it: " + shlex.join(cmd))
+        # One line to copy: the terminal may wrap it, rich must not break it.
+        console.print("to complete it: " + shlex.join(cmd), soft_wrap=True, markup=False)
         raise typer.Exit(INCOMPLETE)

@@ -167,13 +167,31 @@ def test_device_cuda_without_cuda_is_refused_before_any_cell(tmp_path):
     assert not (tmp_path / "mlflow.db").exists()
 
 
-def test_status_of_an_empty_folder_creates_nothing_and_exits_3(tmp_path, monkeypatch):
+def test_status_of_a_missing_store_exits_2_and_creates_nothing(tmp_path, monkeypatch):
+    """A typo in a store path is bad input (exit 2, the store named), as for report/export/ui,
+    not a grid whose cells are all missing (exit 3)."""
     monkeypatch.chdir(tmp_path)
     cfg = write_probe(tmp_path)
+    for extra in ([], ["--tracking-uri", "sqlite:///nope.db"]):
+        res = cli.invoke(app, ["status", "--grid", "probe", "--config", str(cfg), *extra])
+        assert res.exit_code == 2, res.output
+        db = tmp_path / ("nope.db" if extra else "mlflow.db")
+        assert (
+            res.output
+            == f"error: no MLflow store at {db} (run a grid first, or pass --tracking-uri)\n"
+        )
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["experiments.toml"]
+
+
+def test_status_of_an_existing_store_without_the_grid_exits_3(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    cfg = write_probe(tmp_path)
+    from realctl import store
+
+    store.open_store(uri_for(tmp_path))  # a store, but no run of the grid yet
     res = cli.invoke(app, ["status", "--grid", "probe", "--config", str(cfg)])
     assert res.exit_code == 3, res.output  # incomplete grid: every cell missing
     assert "6 missing of 6" in res.output
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["experiments.toml"]
 
 
 def test_version_and_help_texts():
@@ -207,3 +225,92 @@ def test_a_new_store_prints_none_of_mlflows_info_lines(tmp_path):
     assert (tmp_path / "mlflow.db").exists()
     out = res.stdout + res.stderr
     assert "Creating initial MLflow database tables" not in out and " INFO " not in out, out
+
+
+USAGE_CASES = [
+    (["export", "--grid", "frozenlake"], "realctl export: missing option --out"),
+    (["report", "fig2", "--band", "iqr"], "--band: 'iqr' is not one of 'std', 'sem', 'ci95'"),
+    (["report", "fig4", "--format", "jpg"], "--format: 'jpg' is not one of 'png', 'pdf', 'svg'"),
+    (["status", "--eps", "0.3"], "realctl status: no option --eps (its options: --grid,"),
+    (["run", "--grid", "frozenlake", "--jobs", "x"], "realctl run: --jobs: "),
+    (["report", "fig9"], "realctl report: no command 'fig9' (its commands: fig2, fig3"),
+    (["--bogus"], "realctl: no option --bogus"),
+]
+
+
+@pytest.mark.parametrize(("args", "words"), USAGE_CASES, ids=[c[1] for c in USAGE_CASES])
+def test_usage_errors_are_one_line_on_stderr(tmp_path, monkeypatch, args, words):
+    """What Typer would print as a usage line, a hint and a boxed message is one line on
+    stderr, in realctl's own wording, with exit 2 (the README's promise for bad input)."""
+    monkeypatch.chdir(tmp_path)
+    res = cli.invoke(app, args)
+    assert res.exit_code == 2, res.output
+    assert res.stdout == ""
+    lines = res.stderr.splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: "), res.stderr
+    assert words in lines[0]
+    assert "Value error" not in lines[0] and "Possible options" not in lines[0]
+    assert not (tmp_path / "mlflow.db").exists()
+
+
+def test_no_arguments_still_prints_the_help():
+    res = cli.invoke(app, ["report"])
+    assert res.exit_code == 2 and "fig2" in res.output and "error" not in res.output
+
+
+def _commands(group, path=()):
+    for name, cmd in group.commands.items():
+        if hasattr(cmd, "commands"):
+            yield from _commands(cmd, (*path, name))
+        else:
+            yield (*path, name), cmd
+
+
+def test_help_texts_keep_every_word_of_the_docstrings():
+    """Typer renders help as rich markup, where "[word]" is a style tag and vanishes: the
+    robustness help read "sweep of physical parameters ( in experiments.toml)". Every
+    bracketed word and every sentence start of each command's help must reach the screen."""
+    import re
+
+    import typer.main
+
+    group = typer.main.get_command(app)
+    checked = 0
+    for path, cmd in _commands(group):
+        res = cli.invoke(app, [*path, "--help"], env={"COLUMNS": "400"})
+        assert res.exit_code == 0, (path, res.output)
+        shown = " ".join(res.output.split())
+        texts = [cmd.help or ""] + [p.help or "" for p in cmd.params]
+        for text in texts:
+            for token in re.findall(r"\[[^\]\s]+\]", text):
+                assert token in shown, (path, token)
+            for para in text.split("\n\n"):
+                words = " ".join(para.split()[:6]).replace("``", "`")
+                if words and "\b" not in para:
+                    assert words.replace("`", "") in shown.replace("`", ""), (path, words)
+        checked += 1
+    assert checked >= 15
+    res = cli.invoke(app, ["robustness", "--help"], env={"COLUMNS": "400"})
+    assert "(the table robustness.<grid> of experiments.toml)" in " ".join(res.output.split())
+
+
+def test_piped_status_cuts_no_cell_name_and_breaks_no_command(tmp_path, monkeypatch):
+    """`realctl status | cat` at 60 columns: every cell's full name and the command to run as
+    one line (they were cut to `probe-real-eps0…` and wrapped mid-way)."""
+    monkeypatch.chdir(tmp_path)
+    from realctl import store
+    from realctl.grid import load
+
+    cfg = write_probe(tmp_path)
+    uri = f"sqlite:///{tmp_path / 'a-long-folder-name-for-the-store' / 'mlflow.db'}"
+    (tmp_path / "a-long-folder-name-for-the-store").mkdir()
+    store.open_store(uri)
+    args = ["status", "--grid", "probe", "--config", str(cfg), "--tracking-uri", uri]
+    res = cli.invoke(app, args, env={"COLUMNS": "60"})
+    assert res.exit_code == 3, res.output
+    lines = res.output.splitlines()
+    names = [c.name for c in load(cfg).cells("probe", "paper")]
+    for name in names:
+        assert any(f" {name} " in ln for ln in lines), (name, res.output)
+    (cmd,) = [ln for ln in lines if ln.startswith("to complete it: ")]
+    assert cmd.endswith(f"--tracking-uri {uri}"), res.output
