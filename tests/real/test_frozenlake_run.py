@@ -5,8 +5,10 @@ from __future__ import annotations
 import io
 
 import numpy as np
+import pytest
 
 from real.config import FrozenLakeConfig
+from real.envs import frozenlake_facts
 from real.frozenlake import run_frozenlake
 from real.rng import Rngs
 from real.sink import MemorySink
@@ -87,3 +89,45 @@ def test_bootstrap_option_runs_and_changes_the_fit() -> None:
     assert boot.curve("model/loss") != plain.curve("model/loss")
     # Same initial models: the first point is before any fit.
     assert boot.curve("model/disagreement")[0] == plain.curve("model/disagreement")[0]
+
+
+def _optimal_q(probs: np.ndarray, robust: bool) -> np.ndarray:
+    """Value iteration on members (M, S, A, S): Q (S, A) of the best main player against the
+    worst member per (s, a) when `robust`, else on the single table probs[0]."""
+    facts = frozenlake_facts(FrozenLakeConfig())
+    q = np.zeros(probs.shape[:3])
+    for _ in range(2000):
+        v = np.where(facts.terminal, 0.0, (q.min(0) if robust else q[0]).max(1))
+        q = (probs * (facts.reward + 0.99 * v)).sum(-1)
+    return q.min(0) if robust else q[0]
+
+
+@pytest.mark.parametrize("variant", ["real", "mean"])
+def test_planning_uses_the_learned_members_not_the_true_dynamics(variant: str) -> None:
+    """Members wrong in a known way: one fit step at lr 1e-9 leaves them at their random init,
+    next states spread almost uniformly over the 16 states (so V is ~0.34 everywhere, against
+    0.76 at S and 0.98 next to G in truth). The main table that imagination learns must be the
+    optimum of those members (robust against them for REAL eps=0, of their mean for the
+    baseline), far from the true dynamics' optimum."""
+    sink = _run(
+        0,
+        variant=variant,
+        total_samples=100,
+        imagined_episodes=3000,
+        model_epochs=1,
+        model_lr=1e-9,
+        snapshot_samples=(),
+    )
+    z = _npz(sink.artifacts["frozenlake.npz"])
+    probs = z["model_probs"]
+    on_members = (
+        _optimal_q(probs, robust=True)
+        if variant == "real"
+        else _optimal_q(probs.mean(0, keepdims=True), robust=False)
+    )
+    on_truth = _optimal_q(z["true_probs"][None], robust=False)
+    live = ~frozenlake_facts(FrozenLakeConfig()).terminal
+    to_members = np.abs(z["q_main"] - on_members)[live].mean()
+    to_truth = np.abs(z["q_main"] - on_truth)[live].mean()
+    # measured (seed 0): 0.06-0.07 to the members' optimum, 0.42-0.44 to the truth's
+    assert to_members < 0.1 and to_truth > 0.3, (to_members, to_truth)

@@ -143,3 +143,99 @@ def test_choose_action_breaks_ties_uniformly() -> None:
     # eps = 1: uniform over all actions regardless of values.
     picks = np.array([choose_action(q, 1, 1.0, x) for x in u])
     np.testing.assert_allclose(np.bincount(picks, minlength=4) / len(u), 0.25, atol=0.03)
+
+
+def _robust_value_iteration(probs: np.ndarray) -> np.ndarray:
+    """Q (S, A) of the best main player against the worst of the members (M, S, A, S) at every
+    (s, a): the fixed point REAL eps=0 imagines towards."""
+    q = np.zeros(probs.shape[:3])
+    for _ in range(3000):
+        v = np.where(F.terminal, 0.0, q.min(0).max(1))
+        q = (probs * (F.reward + GAMMA * v)[None, None, None]).sum(-1)
+    return q.min(0)
+
+
+def test_the_member_the_adversary_picks_is_the_one_that_steps() -> None:
+    """One pessimistic member (member 1 drops into a hole with probability 0.3 from every (s, a)):
+    REAL eps=0 imagines V(S) near the robust optimum (0.028), far below the baseline's model,
+    the members' mean (optimum 0.20). If the chosen member did not step (a fixed member, or
+    the mean), REAL would imagine the baseline's or the true model's value."""
+    bad = 0.7 * P.copy()
+    bad[..., 6] += 0.3
+    probs = np.stack([P, bad, P])
+    assert abs(_robust_value_iteration(probs)[F.start].max() - 0.028) < 1e-3
+    assert abs(_value_iteration(probs.mean(0))[F.start].max() - 0.2005) < 1e-3
+    rng = np.random.default_rng(0)
+    n = 20_000
+    starts = np.where(rng.random(n) < 0.5, rng.integers(0, 16, n), F.start)
+    starts = np.where(F.terminal[starts], F.start, starts)
+    q_real, q_adv = np.zeros((16, 4)), np.zeros((16, 4, 3))
+    q_learning_episodes(
+        q_real, q_adv, probs, starts, F.terminal, F.reward, rng, eps_main=0.1, eps_adv=0.0
+    )
+    q_base = np.zeros((16, 4))
+    mean = probs.mean(0, keepdims=True)
+    q_learning_episodes(q_base, None, mean, starts, F.terminal, F.reward, rng, eps_main=0.1)
+    # measured: REAL 0.024, baseline 0.28 (constant lr 0.1 leaves noise of a few hundredths)
+    assert q_real[F.start].max() < 0.06 < 0.12 < q_base[F.start].max()
+
+
+def test_adversary_eps_mixes_in_uniform_picks_at_rate_eps() -> None:
+    """A frozen adversary table (lr 0) that prefers member 1 everywhere: the share of member 1
+    is (1 - eps) + eps / 3 and each other member's eps / 3."""
+    probs = np.stack([P, P, P])
+    for eps in (0.0, 0.3, 0.6, 0.9):
+        q, q_adv = np.zeros((16, 4)), np.full((16, 4, 3), -0.5)
+        q_adv[..., 1] = -0.1
+        counts = q_learning_episodes(
+            q,
+            q_adv,
+            probs,
+            np.zeros(3000, dtype=np.int64),
+            F.terminal,
+            F.reward,
+            np.random.default_rng(1),
+            eps_main=0.1,
+            eps_adv=eps,
+            lr=0.0,
+        )
+        frac = counts / counts.sum()
+        assert counts.sum() > 10_000
+        want = np.array([eps / 3, 1 - eps + eps / 3, eps / 3])
+        np.testing.assert_allclose(frac, want, atol=0.015, err_msg=f"eps={eps}")
+
+
+def test_adversary_bootstraps_with_the_max_over_members_at_the_next_action() -> None:
+    """Every member sends S to state 1 and the episode is cut there (max_steps 1, bootstrapped).
+    At s' = 1 the main player's greedy a' is 2, and the adversary's values at (1, 2) differ by
+    member: its target is -r + gamma * max_k q_adv[1, 2, k] = 0.99 * -0.2 (the min would give
+    0.99 * -1, the mean 0.99 * -0.6, another a' 0.99 * -0.9)."""
+    p = np.zeros((3, 16, 4, 16))
+    p[:, 0, :, 1] = 1.0
+    p[:, 1:, :, 0] = 1.0  # unused: the episode stops after one step
+    for separate in (False, True):
+        q = np.zeros((16, 4))
+        q[1] = [0.2, 0.4, 0.8, 0.1]
+        q_adv = np.zeros((16, 4, 3))
+        q_adv[1] = -0.9
+        q_adv[1, 2] = [-1.0, -0.6, -0.2]
+        before = q_adv.copy()
+        q_learning_episodes(
+            q,
+            q_adv,
+            p,
+            np.array([0]),
+            F.terminal,
+            F.reward,
+            np.random.default_rng(0),
+            eps_main=0.0,
+            eps_adv=0.0,
+            lr=0.5,
+            max_steps=1,
+            separate_bootstrap=separate,
+        )
+        changed = np.argwhere(q_adv != before)
+        assert len(changed) == 1 and changed[0][0] == 0, changed  # one entry, at S
+        s, a, m = changed[0]
+        np.testing.assert_allclose(q_adv[s, a, m], 0.5 * GAMMA * -0.2)
+        np.testing.assert_allclose(q[0, a], 0.5 * GAMMA * 0.8)  # main: max over its actions
