@@ -104,3 +104,18 @@ def test_ppo_target_kl_cuts_each_iterations_update() -> None:
     assert full.curve("ppo/steps") == [5.0, 5.0]
     assert cut.curve("ppo/steps") == [1.0, 1.0]
     assert all(k >= 0 for k in cut.curve("ppo/kl") + full.curve("ppo/kl"))
+
+
+@pytest.mark.parametrize("env", ["cartpole", "pendulum"])
+def test_the_learned_models_reach_the_policy(env: str) -> None:
+    """Members wrong in a known way (a fit at lr 1e-12 leaves them at their random init) must
+    change what PPO learns from imagination. Nothing else differs between the two runs: the
+    same seed draws the same random numbers, so if imagination stepped anything but the
+    members (the true physics, a fixed table) the PPO curves and returns would be identical."""
+    fitted = _run(env=env, log_timing=False)
+    unfitted = _run(env=env, log_timing=False, model_lr=1e-12)
+    assert unfitted.curve("model/loss")[-1] > fitted.curve("model/loss")[-1]
+    for key in ("ppo/value_loss", "ppo/policy_loss"):
+        a, b = fitted.curve(key), unfitted.curve(key)
+        assert all(x != y for x, y in zip(a, b, strict=True)), key
+    assert fitted.curve("eval/return") != unfitted.curve("eval/return")

@@ -5,6 +5,8 @@ import numpy as np
 import torch
 
 from real.adversary import Adversary
+from real.config import ContinuousConfig
+from real.continuous import build_agent
 from real.continuous_envs import (
     cartpole_step,
     evaluate,
@@ -13,7 +15,7 @@ from real.continuous_envs import (
     sample_reset,
     termination,
 )
-from real.model_env import StartSampler, imagine
+from real.model_env import StartSampler, ensemble_step, imagine
 from real.planners.ppo import PPO
 
 torch.set_num_threads(1)
@@ -196,3 +198,85 @@ def test_greedy_adversary_learns_to_pick_the_worst_member() -> None:
         )
     assert abs(fracs[0] - 1 / 3) < 0.1
     assert fracs[-1] > 0.6, fracs
+
+
+# Constant members: with residual=False and unit normalisers a member whose last layer has zero
+# weights predicts its bias as s'. Member 1 tips the pole past 12 degrees; members 0 and 2 tilt
+# it the other way by half as much, so their mean (the baseline's step) is upright.
+_MEMBER_STATES = torch.tensor(
+    [[0.0, 0.0, -0.15, 0.0], [0.0, 0.0, 0.3, 0.0], [0.0, 0.0, -0.15, 0.0]]
+)
+
+
+def _constant_agent(eps: float):
+    """The cell's own nets (`build_agent`) with the members and the reward net made constant:
+    member m predicts _MEMBER_STATES[m], every step earns reward 1."""
+    cfg = ContinuousConfig(
+        env="cartpole", eps=eps, model_residual=False, model_hidden=(8,), reward_hidden=(8,)
+    )
+    gen = torch.Generator().manual_seed(0)
+    ens, reward_net, ppo, adv = build_agent(cfg, gen, adversary=True)
+    with torch.no_grad():
+        last = ens.net.net[-1]
+        last.weight.zero_()
+        last.bias.copy_(_MEMBER_STATES[:, None, :])
+        reward_net.net.net[-1].weight.zero_()
+        reward_net.net.net[-1].bias.zero_()
+        reward_net.out_mean.fill_(1.0)
+    return ens, reward_net, ppo, adv, gen
+
+
+def _imagine_constant(choose, ens, reward_net, ppo, gen):
+    return imagine(
+        "cartpole",
+        ppo.act,
+        ensemble_step(ens, reward_net, gen),
+        lambda n: sample_reset("cartpole", n, gen),
+        choose,
+        n_steps=600,
+        n_parallel=20,
+        horizon=30,
+    )
+
+
+def test_the_member_the_adversary_picks_is_the_one_that_steps() -> None:
+    """Every imagined next state is the prediction of the member the adversary chose (so only
+    member 1's steps terminate), and REAL eps=0, whose untrained adversary picks member 1 about
+    a third of the time, imagines a far lower return per rollout than the baseline, which steps
+    with the members' mean and never falls."""
+    ens, reward_net, ppo, adv, gen = _constant_agent(eps=0.0)
+    real = _imagine_constant(adv.choose, ens, reward_net, ppo, gen)
+    base = _imagine_constant(None, ens, reward_net, ppo, gen)
+    r = real.rollouts
+    assert real.member is not None and 0.2 < real.member_fractions(3)[1] < 0.5
+    torch.testing.assert_close(r.next_obs, _MEMBER_STATES[real.member])
+    assert torch.equal(r.terminated, real.member == 1)
+    assert not base.rollouts.terminated.any()
+    torch.testing.assert_close(
+        base.rollouts.next_obs, _MEMBER_STATES.mean(0).expand_as(base.rollouts.next_obs)
+    )
+
+    def per_rollout(ro) -> float:  # reward 1 a step: imagined return = mean rollout length
+        return float(ro.reward.sum() / (ro.terminated | ro.truncated).sum())
+
+    # measured: REAL ~2.9 steps (geometric, 1/3 per step), the baseline 30 (the horizon)
+    assert per_rollout(r) < 5 < 25 < per_rollout(base.rollouts)
+
+
+def test_the_adversary_mixes_in_uniform_picks_at_rate_eps() -> None:
+    """An adversary policy (from the cell's config, through `build_agent`) that picks member 1
+    with probability ~1: with eps it picks uniformly instead, so member 1's share is
+    (1 - eps) + eps / 3, and only the policy's own picks are marked `from_policy`."""
+    obs = sample_reset("cartpole", 20_000, torch.Generator().manual_seed(1))
+    act = torch.zeros(20_000, 1)
+    for eps in (0.0, 0.3, 0.9):
+        _, _, _, adv, _ = _constant_agent(eps)
+        with torch.no_grad():
+            adv.net[-1].weight.zero_()
+            adv.net[-1].bias.copy_(torch.tensor([0.0, 30.0, 0.0]))
+        member, from_policy = adv.choose(obs, act)
+        share = torch.bincount(member, minlength=3).double() / len(member)
+        want = torch.tensor([eps / 3, 1 - eps + eps / 3, eps / 3], dtype=torch.float64)
+        torch.testing.assert_close(share, want, atol=0.012, rtol=0)
+        assert abs(from_policy.double().mean().item() - (1 - eps)) < 0.012
+        assert (member[from_policy] == 1).all()
