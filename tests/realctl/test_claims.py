@@ -194,3 +194,95 @@ def test_cli_claims_on_the_fake_store(tmp_path_factory, tmp_path):
     assert "would be 'holds'" in cart["note"]
     assert cart["k"] == 10 and bool(cart["paired"])
     assert (tmp_path / "claims.provenance.json").exists()
+
+
+# ------------------------------------------------------------- the intervals' coverage
+# A percentile bootstrap of a mean over n seeds with normal seed noise is close to
+# mean +- z * sd / sqrt(n) with the plug-in sd (ddof 0), so it covers the true difference with
+# probability P(|t_{n-1}| < z * sqrt((n - 1) / n)) (scipy.stats.t, computed once): below the
+# nominal level at the thesis's seed counts. docs/TESTING.md reports this.
+COVERAGE_95 = {5: 0.846, 10: 0.904, 40: 0.940}
+COVERAGE_90 = {10: 0.847, 40: 0.888}
+
+
+def _coverage(n: int, reps: int, *, paired: bool, confidence: float = 0.95):
+    """(coverage, mean width) of `bootstrap_diff` over `reps` synthetic experiments of n seeds
+    per curve: AUC ~ N(0.3, 0.1) against N(0.2, 0.1), true difference 0.1."""
+    rng = np.random.default_rng(n)
+    hits, widths = 0, []
+    for _ in range(reps):
+        a = pd.Series(rng.normal(0.3, 0.1, n))
+        b = pd.Series(rng.normal(0.2, 0.1, n), index=a.index if paired else a.index + n)
+        _, lo, hi, was_paired, _ = cl.bootstrap_diff(
+            a, b, resamples=2000, confidence=confidence, rng=rng
+        )
+        assert was_paired == paired
+        hits += lo < 0.1 < hi
+        widths.append(hi - lo)
+    return hits / reps, float(np.mean(widths))
+
+
+def test_superiority_interval_has_its_coverage_and_narrows_with_seeds():
+    cov10, w10 = _coverage(10, 400, paired=True)
+    cov40, w40 = _coverage(40, 400, paired=True)
+    # 400 replications: one standard error of a coverage near 0.9 is 0.015
+    assert abs(cov10 - COVERAGE_95[10]) < 0.04, cov10
+    assert abs(cov40 - COVERAGE_95[40]) < 0.04 and abs(cov40 - 0.95) < 0.04, cov40
+    # width ~ sd * sqrt((n - 1) / n) / sqrt(n): 4x the seeds, ~1.92x narrower
+    assert 1.7 < w10 / w40 < 2.15, (w10, w40)
+    cov_u, w_u = _coverage(10, 300, paired=False)  # independent resampling of each curve
+    assert abs(cov_u - COVERAGE_95[10]) < 0.05 and 0.9 < w_u / w10 < 1.15, (cov_u, w_u)
+    cov90, _ = _coverage(40, 300, paired=True, confidence=0.90)
+    assert abs(cov90 - COVERAGE_90[40]) < 0.05, cov90
+
+
+def _two_curves(rng: np.random.Generator, n: int, diff: float, metric: str) -> pd.DataFrame:
+    """Two curves over 2 steps, n shared seeds: a per-seed level N(0.5, 0.05) common to both
+    (which pairing cancels), each curve's own seed noise N(0, 0.02), curve 1 higher by diff."""
+    seeds = np.arange(n)
+    level = rng.normal(0.5, 0.05, n)
+    rows = []
+    for (variant, eps), shift in ((("real", 0.0), diff), (("mean", None), 0.0)):
+        own = rng.normal(0.0, 0.02, n)
+        for step in (0, 100):
+            rows.append(
+                pd.DataFrame(
+                    {
+                        "variant": variant,
+                        "eps": np.nan if eps is None else eps,
+                        "seed": seeds,
+                        "metric": metric,
+                        "step": step,
+                        "value": level + own + shift,
+                        "run_id": [f"{variant}{eps}-{s}" for s in seeds],
+                    }
+                )
+            )
+    return pd.concat(rows, ignore_index=True)
+
+
+def test_claims_intervals_cover_at_their_stated_levels():
+    """Through the claims themselves (default confidence and alpha): the 95% superiority and
+    the 90% same-pace intervals cover the true AUC difference (0.03) at the rate a percentile
+    bootstrap over 10 paired seeds gives, ~0.90 and ~0.85; a 50% interval would cover ~0.5."""
+    rng = np.random.default_rng(7)
+    beats = pace = 0
+    widths = []
+    reps = 150
+    settings = cl.Settings(resamples=2000)
+    for _ in range(reps):
+        r = cl.check_beats(_two_curves(rng, 10, 0.03, cl.RETURN), CARTPOLE, settings)
+        assert r.paired and r.n_seeds == "10"
+        beats += r.lo < 0.03 < r.hi
+        widths.append(r.hi - r.lo)
+        s = cl.check_same_pace(_two_curves(rng, 10, 0.03, cl.COSINE), COSINE, settings)
+        # the interval is for the larger minus the smaller curve: real - baseline, or rarely
+        # (a sample where the baseline came out higher) baseline - real
+        truth = 0.03 if s.note.startswith("largest gap: REAL") else -0.03
+        pace += s.lo < truth < s.hi
+    # SE of a coverage near 0.9 over 150 replications: 0.025
+    assert abs(beats / reps - COVERAGE_95[10]) < 0.06, beats / reps
+    assert abs(pace / reps - COVERAGE_90[10]) < 0.065, pace / reps
+    # paired: the width follows the own noise (sd of the difference 0.028), not the shared
+    # level (0.05): 2 * 1.96 * 0.028 * sqrt(9 / 10) / sqrt(10) ~ 0.033
+    assert 0.025 < np.mean(widths) < 0.041, np.mean(widths)

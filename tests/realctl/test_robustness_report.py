@@ -9,6 +9,7 @@ import pandas as pd
 import pytest
 
 from real.config import default_robustness
+from realctl.report import claims as cl_mod
 from realctl.report import robustness as rr
 from realctl.robustness import STATS, Results
 
@@ -37,3 +38,63 @@ def test_table_leaves_out_a_diverged_seed() -> None:
 def test_claims_pair_only_the_seeds_with_results() -> None:
     for r in rr.claims(_results()):
         assert math.isfinite(r.effect) and math.isfinite(r.lo) and math.isfinite(r.hi)
+
+
+def _hand_results(base_seeds: range) -> Results:
+    """REAL eps=0 (the pendulum sweep's claim_eps) and the baseline with a shared per-seed level;
+    REAL's worst case is higher by 0.1 / 0.2 on alternate seeds, its mean over the sweep by
+    1.0 everywhere except seed 0 (by 3.0)."""
+    rows = []
+    for seed in range(6):
+        level = -100.0 * seed  # differs between seeds far more than the effect: pairing matters
+        up = 0.1 if seed % 2 == 0 else 0.2
+        rows.append(
+            {
+                "variant": "real",
+                "eps": 0.0,
+                "seed": seed,
+                "n_points": 9,
+                **{s: level for s in STATS},
+                "worst": level + up,
+                "mean": level + (3.0 if seed == 0 else 1.0),
+            }
+        )
+    for seed in base_seeds:
+        rows.append(
+            {
+                "variant": "mean",
+                "eps": math.nan,
+                "seed": seed,
+                "n_points": 9,
+                **{s: -100.0 * seed for s in STATS},
+            }
+        )
+    # another REAL instance, far better: the claim must compare eps=0, not it
+    rows += [
+        {"variant": "real", "eps": 0.3, "seed": s, "n_points": 9, **dict.fromkeys(STATS, 50.0)}
+        for s in range(6)
+    ]
+    rcfg = default_robustness("pendulum")
+    assert rcfg.claim_eps == 0.0
+    return Results("g", "p", "k", rcfg, pd.DataFrame(), pd.DataFrame(rows), {})
+
+
+def test_robustness_claim_effect_seeds_and_pairing_by_hand():
+    worst, mean = rr.claims(_hand_results(range(6)))
+    assert worst.id == "g-robust-worst" and mean.id == "g-robust-mean"
+    # worst: per-seed differences 0.1, 0.2, 0.1, 0.2, 0.1, 0.2 -> effect 0.15; a paired
+    # bootstrap's means lie within [0.1, 0.2], so the interval does and the claim holds
+    assert worst.effect == pytest.approx(0.15) and worst.paired and worst.n_seeds == "6"
+    assert 0.1 - 1e-9 <= worst.lo < 0.15 < worst.hi <= 0.2 + 1e-9
+    assert worst.verdict == cl_mod.HOLDS and worst.k == 9
+    # mean over the sweep: differences 3, 1, 1, 1, 1, 1 -> 8 / 6
+    assert mean.effect == pytest.approx(8 / 6) and mean.lo >= 1.0 - 1e-9
+    assert mean.verdict == cl_mod.HOLDS
+    # the same runs without pairing (the baseline lacks seed 5 and has seed 9 instead): the
+    # shared levels (-100 * seed) swamp the effect, so no verdict
+    worst_u, _ = rr.claims(_hand_results([0, 1, 2, 3, 4, 9]))
+    assert not worst_u.paired and worst_u.n_seeds == "6 vs 6"
+    base = np.mean([-100.0 * s for s in (0, 1, 2, 3, 4, 9)])
+    real = np.mean([-100.0 * s + (0.1 if s % 2 == 0 else 0.2) for s in range(6)])
+    assert worst_u.effect == pytest.approx(real - base)
+    assert worst_u.lo < 0 < worst_u.hi and worst_u.verdict == cl_mod.NOT_SHOWN
