@@ -137,14 +137,23 @@ def run_frozenlake(cfg: FrozenLakeConfig, sink: MetricsSink, rngs: Rngs) -> None
             samples=np.int64(samples),
         )
 
+    # learned_eval_start = "buffer" draws its start states from a stream of its own (a child of
+    # the cell's seed sequence; spawning draws nothing), so the switch moves no other draw: it
+    # changes eval/learned_return and nothing else.
+    eval_start_rng = (
+        np.random.default_rng(rngs.np.bit_generator.seed_seq.spawn(1)[0])
+        if cfg.learned_eval_start == "buffer"
+        else None
+    )
+
     for i in range(n_iter):
         samples = i * cfg.steps_per_iter
         # -- 1. evaluate the current tables and models
         eval_starts = None  # learned env: from S, or (authors) like imagination's starts
-        if cfg.learned_eval_start == "buffer" and len(buf):
+        if eval_start_rng is not None and len(buf):
             n_ev = cfg.eval_episodes
-            from_buffer = rngs.np.random(n_ev) < cfg.delta
-            picks = buf[rngs.np.integers(0, len(buf), n_ev), 0]
+            from_buffer = eval_start_rng.random(n_ev) < cfg.delta
+            picks = buf[eval_start_rng.integers(0, len(buf), n_ev), 0]
             eval_starts = np.where(from_buffer, picks, facts.start)
         learned = (
             greedy_return(

@@ -9,6 +9,7 @@ from real.config import ContinuousConfig
 from real.continuous import run_continuous
 from real.rng import Rngs
 from real.sink import MemorySink
+from tests.cpukind import pinned_kind_only
 
 torch.set_num_threads(1)
 
@@ -119,3 +120,32 @@ def test_the_learned_models_reach_the_policy(env: str) -> None:
         a, b = fitted.curve(key), unfitted.curve(key)
         assert all(x != y for x, y in zip(a, b, strict=True)), key
     assert fitted.curve("eval/return") != unfitted.curve("eval/return")
+
+
+# Measured at seed 0 (tests/cpukind.py names the CPU kind): eval/return, model/loss,
+# ppo/value_loss and adversary/choice_0 at iterations 1 and 2.
+PINNED = {
+    "cartpole": (
+        [25.5, 25.5],
+        [0.9291895230611166, 0.5972378253936768],
+        [0.6717638373374939, 1.1121081113815308],
+        [0.4181636726546906, 0.38822355289421157],
+    ),
+    "pendulum": (
+        [-879.5893072134716, -1153.7082249209786],
+        [0.9423563480377197, 0.6751359303792318],
+        [1.0501768589019775, 0.21723772585391998],
+        [0.381, 0.355],
+    ),
+}
+
+
+@pinned_kind_only
+@pytest.mark.parametrize("env", ["cartpole", "pendulum"])
+def test_pinned_smoke_values_at_seed_0(env: str) -> None:
+    """The default path draws exactly the random numbers it drew when these were pinned: one
+    draw more or less anywhere in the loop moves every later number."""
+    sink = _run(env=env, log_timing=False)
+    keys = ("eval/return", "model/loss", "ppo/value_loss", "adversary/choice_0")
+    for key, want in zip(keys, PINNED[env], strict=True):
+        assert sink.curve(key) == pytest.approx(want, rel=1e-5), key

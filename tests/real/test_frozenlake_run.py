@@ -12,6 +12,7 @@ from real.envs import frozenlake_facts
 from real.frozenlake import run_frozenlake
 from real.rng import Rngs
 from real.sink import MemorySink
+from tests.cpukind import pinned_kind_only
 
 TINY = dict(
     total_samples=300,
@@ -131,3 +132,20 @@ def test_planning_uses_the_learned_members_not_the_true_dynamics(variant: str) -
     to_truth = np.abs(z["q_main"] - on_truth)[live].mean()
     # measured (seed 0): 0.06-0.07 to the members' optimum, 0.42-0.44 to the truth's
     assert to_members < 0.1 and to_truth > 0.3, (to_members, to_truth)
+
+
+@pinned_kind_only
+def test_pinned_smoke_values_at_seed_0() -> None:
+    """A smoke cell's numbers at seed 0, as measured (tests/cpukind.py names the CPU kind):
+    the default path must draw exactly the random numbers it drew when they were pinned, so a
+    change that draws one more (or one fewer) fails here even where every property test passes."""
+    sink = _run(0, snapshot_samples=())
+    assert sink.curve("eval/return") == [0.05, 0.0, 0.0]
+    assert sink.curve("eval/learned_return") == [0.25, 0.3, 0.25]
+    assert sink.curve("model/loss") == pytest.approx([2.6024646759, 2.3710286617], rel=1e-6)
+    assert sink.curve("model/cosine") == pytest.approx(
+        [0.3598557547450, 0.3732585630558, 0.3796538533059], rel=1e-6
+    )
+    z = _npz(sink.artifacts["frozenlake.npz"])
+    assert float(z["q_main"].sum()) == pytest.approx(3.866983476830, rel=1e-6)
+    assert float(z["q_adv"].sum()) == pytest.approx(-4.505537356424, rel=1e-6)

@@ -199,6 +199,12 @@ def test_learned_eval_from_buffer_states_changes_only_the_learned_return() -> No
     auth = _run(eps=0.3, delta=1.0, learned_eval_start="buffer")
     assert base.curve("eval/learned_return")[0] == auth.curve("eval/learned_return")[0]  # no data
     assert base.curve("eval/learned_return") != auth.curve("eval/learned_return")
+    # Its start states come from a stream of their own: every other curve and the tables are
+    # the default run's, bit for bit.
+    assert set(auth.metrics) == set(base.metrics)
+    for key in set(base.metrics) - {"eval/learned_return"}:
+        assert auth.metrics[key] == base.metrics[key], key
+    assert auth.artifacts == base.artifacts
 
 
 def test_every_switch_runs_end_to_end() -> None:

@@ -167,7 +167,12 @@ def test_frozenlake_robustness_on_a_stored_artifact_layout():
     x = res.extra
     assert x["members_robust"] <= one + 1e-12  # two members are the true table
     assert x["members_robust"] <= x["members_optimal"] <= x["true_optimal"] + 1e-12
-    assert x["sweep_robust"] <= res.stats["worst"] + 1e-12 <= x["sweep_optimal"] + 1
+    # The sweep's rectangular adversary is at least as strong as its worst single table, and no
+    # policy beats the robust optimum; the nominal table is in the sweep, so the robust optimum
+    # is at most the nominal optimum. (The policy's worst case may lie above the robust optimum.)
+    assert x["sweep_robust"] <= res.stats["worst"] + 1e-12
+    assert x["sweep_robust"] <= x["sweep_optimal"] + 1e-12
+    assert x["sweep_optimal"] <= x["true_optimal"] + 1e-12
     assert len(res.points) == 1 + 8 and res.stats["n_points"] == 8  # nominal counted once
 
 

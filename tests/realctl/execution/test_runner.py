@@ -43,19 +43,27 @@ def test_grid_runs_and_rerun_skips(tmp_path):
 
 
 def test_exception_and_crash_fail_only_their_cell(tmp_path):
-    write_probe(tmp_path, extra="")
-    # Make one cell fail by raising and another by exiting hard, through a narrowed grid each.
-    cfg = tmp_path / "experiments.toml"
-    cfg.write_text(
-        cfg.read_text().replace("points_per_iter = 1", "points_per_iter = 1\nfail_at = 1")
-    )
+    # A [sweep] over the probe's failure switches gives four cells of one grid run: one that
+    # finishes, one that raises, one that exits hard (os._exit, no cleanup) and one that would
+    # do both (it raises first). Each failure must stay in its own cell.
+    write_probe(tmp_path, extra="[grids.probe.sweep]\nfail_at = [-1, 1]\nexit_at = [-1, 1]")
     res = run_probe(tmp_path, "--eps", "0", "--variants", "real", "--seeds", "0")
     assert res.exit_code == 1
-    (run,) = runs(tmp_path)
-    assert run.info.status == "FAILED"
-    assert "probe asked to fail" in run.data.tags[schema.TAG_FAILURE]
-    arts = [a.path for a in store.client(uri_for(tmp_path)).list_artifacts(run.info.run_id)]
-    assert schema.STDERR_ARTIFACT in arts
+    by_switches = {}
+    for run in runs(tmp_path):
+        p = run.data.params
+        by_switches[(p["fail_at"], p["exit_at"])] = run
+    assert len(by_switches) == 4 and len(runs(tmp_path)) == 4
+    assert by_switches[("-1", "-1")].info.status == "FINISHED"
+    for key in (("1", "-1"), ("1", "1")):
+        run = by_switches[key]
+        assert run.info.status == "FAILED", key
+        assert "probe asked to fail" in run.data.tags[schema.TAG_FAILURE]
+        arts = [a.path for a in store.client(uri_for(tmp_path)).list_artifacts(run.info.run_id)]
+        assert schema.STDERR_ARTIFACT in arts
+    crashed = by_switches[("-1", "1")]
+    assert crashed.info.status == "FAILED"
+    assert "exit code 3" in crashed.data.tags[schema.TAG_FAILURE]
 
 
 def test_retries_and_fail_fast(tmp_path):
