@@ -7,7 +7,7 @@ PROFILE ?= paper
 TORCH ?= torch==2.13.0
 TORCH_INDEX ?=
 
-.PHONY: install test lint reproduce bench clean
+.PHONY: install test lint reproduce bench mutants clean
 
 install: $(BIN)/realctl
 
@@ -34,5 +34,15 @@ reproduce: install
 bench: install
 	$(BIN)/python bench/run.py
 
+# Mutation testing (docs/TESTING.md): mutmut mutates real/ and realctl/report/claims.py
+# ([tool.mutmut] in pyproject.toml) and runs the fast unit tests against each mutant, on
+# MUTANT_JOBS processes; MUTANTS narrows it to mutant-name patterns, e.g. "real.planners.*".
+# The report (per-module kill rate, the survivors) goes to mutants/report.md.
+MUTANT_JOBS ?= 2
+MUTANTS ?=
+mutants: install
+	OMP_NUM_THREADS=1 $(BIN)/mutmut run --max-children $(MUTANT_JOBS) $(MUTANTS)
+	$(BIN)/python tools/mutants_report.py | tee mutants/report.md
+
 clean:
-	rm -rf .pytest_cache build *.egg-info
+	rm -rf .pytest_cache build *.egg-info mutants

@@ -28,6 +28,13 @@ outside [-margin, +margin], else not shown. The effect reported is the largest a
 difference of means, with that pair's interval. Seeds are resampled jointly across curves when
 all curves share their seeds (keeps the pairing), else per curve.
 
+Coverage. A percentile bootstrap of a mean over n seeds is close to mean +- z * sd / sqrt(n)
+with the plug-in sd (ddof 0) and normal, not t, quantiles, so with normal seed noise the "95%"
+interval covers the true difference with probability P(|t_{n-1}| < 1.96 sqrt((n-1)/n)): about
+0.85 at 5 seeds, 0.90 at 10, 0.94 at 40; the "90%" same-pace interval about 0.78, 0.85, 0.89.
+At the thesis's 10 seeds a verdict is therefore less conservative than its nominal level
+(tests/realctl/test_claims.py measures this; docs/TESTING.md).
+
 Every test draws from a fresh ``numpy.random.default_rng(rng_seed)``, so one claim's numbers do
 not depend on which other claims ran. A curve with fewer than 2 seeds gives "not shown".
 """
