@@ -149,3 +149,17 @@ def test_pinned_smoke_values_at_seed_0() -> None:
     z = _npz(sink.artifacts["frozenlake.npz"])
     assert float(z["q_main"].sum()) == pytest.approx(3.866983476830, rel=1e-6)
     assert float(z["q_adv"].sum()) == pytest.approx(-4.505537356424, rel=1e-6)
+
+
+def test_the_runs_eps_reaches_the_adversary() -> None:
+    """REAL eps=1 picks members uniformly (each carries out 1/3 of ~20k imagined transitions,
+    +- 0.01), whatever its table says; at eps=0 the greedy adversary's preferences show
+    (measured at seed 0: member 0 carries 0.45)."""
+    # total 200: the first iteration's choices are logged at step 100
+    kw = dict(total_samples=200, imagined_episodes=2000, model_epochs=1, snapshot_samples=())
+    uniform = _run(0, eps=1.0, **kw)
+    greedy = _run(0, eps=0.0, **kw)
+    shares = np.array([uniform.curve(f"adversary/choice_{m}")[0] for m in range(3)])
+    np.testing.assert_allclose(shares, 1 / 3, atol=0.01)
+    shares = np.array([greedy.curve(f"adversary/choice_{m}")[0] for m in range(3)])
+    assert np.abs(shares - 1 / 3).max() > 0.05, shares
