@@ -286,3 +286,67 @@ def test_claims_intervals_cover_at_their_stated_levels():
     # paired: the width follows the own noise (sd of the difference 0.028), not the shared
     # level (0.05): 2 * 1.96 * 0.028 * sqrt(9 / 10) / sqrt(10) ~ 0.033
     assert 0.025 < np.mean(widths) < 0.041, np.mean(widths)
+
+
+def test_evaluate_tests_each_sweep_combination_on_its_own_runs():
+    """A grid with a [sweep]: every claim is tested within each combination, on that
+    combination's runs only, with the kind of test its claim names and the given settings."""
+    better = lambda s, t: rising(s, t) + 0.2  # noqa: E731
+    worse = lambda s, t: rising(s, t) - 0.2  # noqa: E731
+    parts = []
+    for sweep, inst in (("delta=0.5", better), ("delta=1", worse)):
+        ret = frame({("real", 0.0): inst, ("mean", None): rising})
+        cos = frame({("real", 0.0): rising, ("mean", None): rising}, metric=cl.COSINE)
+        parts.append(pd.concat([ret, cos]).assign(sweep=sweep))
+    df = pd.concat(parts, ignore_index=True)
+    claims = (FL_EPS0, COSINE, CARTPOLE)
+    results = cl.evaluate({"frozenlake": df}, FAST, claims)
+    by_id = {r.id: r for r in results}
+    assert list(by_id) == [
+        "frozenlake-eps0[delta=0.5]",
+        "frozenlake-eps0[delta=1]",
+        "frozenlake-cosine[delta=0.5]",
+        "frozenlake-cosine[delta=1]",
+        "cartpole-eps0",
+    ]
+    assert by_id["frozenlake-eps0[delta=0.5]"].verdict == cl.HOLDS
+    assert by_id["frozenlake-eps0[delta=1]"].verdict == cl.CONTRADICTED
+    assert by_id["frozenlake-eps0[delta=1]"].claim == FL_EPS0.text + " [delta=1]"
+    assert by_id["frozenlake-eps0[delta=1]"].effect == pytest.approx(-0.2)
+    assert by_id["frozenlake-eps0[delta=1]"].n_seeds == "6"  # one combination's seeds, paired
+    for sweep in ("delta=0.5", "delta=1"):
+        pace = by_id[f"frozenlake-cosine[{sweep}]"]
+        assert pace.verdict == cl.HOLDS and pace.margin == FAST.cosine_margin
+        assert pace.interval == "90% bootstrap"
+    missing = by_id["cartpole-eps0"]
+    assert missing.verdict == cl.NOT_SHOWN and missing.note == "no runs with eval/return"
+    assert (missing.resamples, missing.rng_seed) == (FAST.resamples, FAST.rng_seed)
+    assert all(r.resamples == FAST.resamples for r in results)
+
+
+def test_numbers_intervals_and_windows_as_printed():
+    r = cl.Result("x", "g", "A claim", cl.HOLDS, effect=0.123456, lo=-0.0, hi=0.25)
+    r.interval, r.k, r.first_step, r.last_step = "95% bootstrap", 10, 0.0, 900.0
+    r.n_seeds, r.paired, r.metric, r.note = "10", True, cl.RETURN, "a note"
+    assert cl._num(0.123456) == "0.1235" and cl._num(-0.0) == "0" and cl._num(math.nan) == "–"
+    assert cl.format_interval(r) == "[0, 0.25] (95% bootstrap)"
+    assert cl.format_window(r) == "first 10 points (steps 0–900)"
+    assert cl.markdown_table([r]).splitlines()[2] == (
+        "| A claim | **holds** | 0.1235 | [0, 0.25] (95% bootstrap) | "
+        "first 10 points (steps 0–900) | 10 (paired) | a note |"
+    )
+    text = cl.format_text([r], FAST)
+    assert text.splitlines()[:3] == [
+        "[HOLDS] A claim",
+        "    effect 0.1235 (eval/return AUC difference), interval [0, 0.25] (95% bootstrap); "
+        "first 10 points (steps 0–900); 10 seeds, paired",
+        "    a note",
+    ]
+    assert text.splitlines()[-1] == "How: " + FAST.describe()
+    empty = cl.Result("y", "g", "Another", cl.NOT_SHOWN)
+    assert cl.format_interval(empty) == "–" and cl.format_window(empty) == "–"
+    row = cl.markdown_table([empty]).splitlines()[2]
+    assert row == "| Another | **not shown** | – | – | – | – |  |"
+    r.margin = 0.05
+    assert cl.markdown_table([r]).splitlines()[2].endswith("| a note; margin ±0.05 |")
+    assert "    equivalence margin ±0.05" in cl.format_text([r], FAST).splitlines()
