@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from real.config import FrozenLakeConfig
 from real.envs import frozenlake_facts, frozenlake_true_probs
@@ -239,3 +240,57 @@ def test_adversary_bootstraps_with_the_max_over_members_at_the_next_action() -> 
         s, a, m = changed[0]
         np.testing.assert_allclose(q_adv[s, a, m], 0.5 * GAMMA * -0.2)
         np.testing.assert_allclose(q[0, a], 0.5 * GAMMA * 0.8)  # main: max over its actions
+
+
+def test_defaults_episode_cap_and_argument_errors() -> None:
+
+    # S loops to itself: every episode runs to the cap, 100 steps by default
+    loop = _to(0)
+    counts = q_learning_episodes(
+        np.zeros((16, 4)),
+        None,
+        loop,
+        np.zeros(3, np.int64),
+        F.terminal,
+        F.reward,
+        np.random.default_rng(0),
+        eps_main=0.1,
+    )
+    assert counts.tolist() == [300]
+    # the adversary is greedy unless told otherwise: a frozen table preferring member 2
+    q_adv = np.full((16, 4, 3), -0.5)
+    q_adv[..., 2] = 0.0
+    counts = q_learning_episodes(
+        np.zeros((16, 4)),
+        q_adv,
+        np.concatenate([loop] * 3),
+        np.zeros(3, np.int64),
+        F.terminal,
+        F.reward,
+        np.random.default_rng(0),
+        eps_main=0.1,
+        lr=0.0,
+    )
+    assert counts.tolist() == [0, 0, 300]
+    with pytest.raises(ValueError, match="without an adversary pass one table, got 3"):
+        q_learning_episodes(
+            np.zeros((16, 4)),
+            None,
+            np.concatenate([loop] * 3),
+            np.zeros(1, np.int64),
+            F.terminal,
+            F.reward,
+            np.random.default_rng(0),
+            eps_main=0.1,
+        )
+    with pytest.raises(ValueError, match=r"q_adv shape \(16, 4, 2\) does not match"):
+        q_learning_episodes(
+            np.zeros((16, 4)),
+            np.zeros((16, 4, 2)),
+            np.concatenate([loop] * 3),
+            np.zeros(1, np.int64),
+            F.terminal,
+            F.reward,
+            np.random.default_rng(0),
+            eps_main=0.1,
+        )
