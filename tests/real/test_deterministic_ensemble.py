@@ -4,6 +4,7 @@ import torch
 from torch import nn
 
 from real.models.deterministic import DeterministicEnsemble, ModelFitter, RewardNet
+from real.models.ensemble import l2_normalise
 
 # One thread: with other processes busy, small ops under 2 threads slow down 10-50x.
 torch.set_num_threads(1)
@@ -129,3 +130,12 @@ def test_bf16_shadow_moves_the_masters_every_step() -> None:
         assert not torch.equal(p0, m)
         torch.testing.assert_close(s.float(), m, rtol=1e-2, atol=1e-2)
         assert torch.equal(s, m.to(torch.bfloat16))
+
+
+def test_l2_normalise_scales_each_vector_along_the_last_dim() -> None:
+    # (E, B, d) as the ensemble layers see it: each vector to unit length, its direction kept
+    x = torch.arange(1.0, 25.0).reshape(2, 4, 3) * torch.tensor([1.0, -2.0, 3.0])
+    y = l2_normalise(x)
+    torch.testing.assert_close(y.norm(dim=-1), torch.ones(2, 4))
+    torch.testing.assert_close(y * x.norm(dim=-1, keepdim=True), x)
+    torch.testing.assert_close(l2_normalise(x[0]), y[0])  # the same for one (B, d) batch
