@@ -5,11 +5,14 @@ from __future__ import annotations
 import io
 
 import numpy as np
+import pytest
 
 from real.config import FrozenLakeConfig
+from real.envs import frozenlake_facts
 from real.frozenlake import run_frozenlake
 from real.rng import Rngs
 from real.sink import MemorySink
+from tests.cpukind import pinned_kind_only
 
 TINY = dict(
     total_samples=300,
@@ -87,3 +90,76 @@ def test_bootstrap_option_runs_and_changes_the_fit() -> None:
     assert boot.curve("model/loss") != plain.curve("model/loss")
     # Same initial models: the first point is before any fit.
     assert boot.curve("model/disagreement")[0] == plain.curve("model/disagreement")[0]
+
+
+def _optimal_q(probs: np.ndarray, robust: bool) -> np.ndarray:
+    """Value iteration on members (M, S, A, S): Q (S, A) of the best main player against the
+    worst member per (s, a) when `robust`, else on the single table probs[0]."""
+    facts = frozenlake_facts(FrozenLakeConfig())
+    q = np.zeros(probs.shape[:3])
+    for _ in range(2000):
+        v = np.where(facts.terminal, 0.0, (q.min(0) if robust else q[0]).max(1))
+        q = (probs * (facts.reward + 0.99 * v)).sum(-1)
+    return q.min(0) if robust else q[0]
+
+
+@pytest.mark.parametrize("variant", ["real", "mean"])
+def test_planning_uses_the_learned_members_not_the_true_dynamics(variant: str) -> None:
+    """Members wrong in a known way: one fit step at lr 1e-9 leaves them at their random init,
+    next states spread almost uniformly over the 16 states (so V is ~0.34 everywhere, against
+    0.76 at S and 0.98 next to G in truth). The main table that imagination learns must be the
+    optimum of those members (robust against them for REAL eps=0, of their mean for the
+    baseline), far from the true dynamics' optimum."""
+    sink = _run(
+        0,
+        variant=variant,
+        total_samples=100,
+        imagined_episodes=3000,
+        model_epochs=1,
+        model_lr=1e-9,
+        snapshot_samples=(),
+    )
+    z = _npz(sink.artifacts["frozenlake.npz"])
+    probs = z["model_probs"]
+    on_members = (
+        _optimal_q(probs, robust=True)
+        if variant == "real"
+        else _optimal_q(probs.mean(0, keepdims=True), robust=False)
+    )
+    on_truth = _optimal_q(z["true_probs"][None], robust=False)
+    live = ~frozenlake_facts(FrozenLakeConfig()).terminal
+    to_members = np.abs(z["q_main"] - on_members)[live].mean()
+    to_truth = np.abs(z["q_main"] - on_truth)[live].mean()
+    # measured (seed 0): 0.06-0.07 to the members' optimum, 0.42-0.44 to the truth's
+    assert to_members < 0.1 and to_truth > 0.3, (to_members, to_truth)
+
+
+@pinned_kind_only
+def test_pinned_smoke_values_at_seed_0() -> None:
+    """A smoke cell's numbers at seed 0, as measured (tests/cpukind.py names the CPU kind):
+    the default path must draw exactly the random numbers it drew when they were pinned, so a
+    change that draws one more (or one fewer) fails here even where every property test passes."""
+    sink = _run(0, snapshot_samples=())
+    assert sink.curve("eval/return") == [0.05, 0.0, 0.0]
+    assert sink.curve("eval/learned_return") == [0.25, 0.3, 0.25]
+    assert sink.curve("model/loss") == pytest.approx([2.6024646759, 2.3710286617], rel=1e-6)
+    assert sink.curve("model/cosine") == pytest.approx(
+        [0.3598557547450, 0.3732585630558, 0.3796538533059], rel=1e-6
+    )
+    z = _npz(sink.artifacts["frozenlake.npz"])
+    assert float(z["q_main"].sum()) == pytest.approx(3.866983476830, rel=1e-6)
+    assert float(z["q_adv"].sum()) == pytest.approx(-4.505537356424, rel=1e-6)
+
+
+def test_the_runs_eps_reaches_the_adversary() -> None:
+    """REAL eps=1 picks members uniformly (each carries out 1/3 of ~20k imagined transitions,
+    +- 0.01), whatever its table says; at eps=0 the greedy adversary's preferences show
+    (measured at seed 0: member 0 carries 0.45)."""
+    # total 200: the first iteration's choices are logged at step 100
+    kw = dict(total_samples=200, imagined_episodes=2000, model_epochs=1, snapshot_samples=())
+    uniform = _run(0, eps=1.0, **kw)
+    greedy = _run(0, eps=0.0, **kw)
+    shares = np.array([uniform.curve(f"adversary/choice_{m}")[0] for m in range(3)])
+    np.testing.assert_allclose(shares, 1 / 3, atol=0.01)
+    shares = np.array([greedy.curve(f"adversary/choice_{m}")[0] for m in range(3)])
+    assert np.abs(shares - 1 / 3).max() > 0.05, shares
