@@ -296,12 +296,15 @@ def ablation_figure(
         table["first_step"].iloc[0],
         table["last_step"].iloc[0],
     )
+    # The shared y axis leaves no tick labels between the panels: without room the last x
+    # tick of one panel ran into the first of the next.
+    fig.get_layout_engine().set(wspace=0.06)
     panels = (
-        ("claim", "(a) claim: REAL − baseline early AUC"),
-        ("d_base", "(b) Δ baseline early AUC vs anchor"),
-        ("d_real", "(c) Δ REAL early AUC vs anchor"),
+        ("claim", "(a) claim: REAL − baseline early AUC", "REAL − baseline (early AUC)"),
+        ("d_base", "(b) Δ baseline early AUC vs anchor", "baseline − its anchor (early AUC)"),
+        ("d_real", "(c) Δ REAL early AUC vs anchor", "REAL − its anchor (early AUC)"),
     )
-    for ax, (stat, head) in zip(axes, panels, strict=True):
+    for ax, (stat, head, xlabel) in zip(axes, panels, strict=True):
         plot_forest(
             ax,
             table[stat].to_numpy(dtype=float),
@@ -311,6 +314,7 @@ def ablation_figure(
             groups=groups,
             title=head,
         )
+        ax.set_xlabel(xlabel)
     fig.suptitle(
         (title + ": " if title else "")
         + f"early AUC = mean success over the first {k} points ({first:g}–{last:g} samples); "

@@ -23,6 +23,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
+from matplotlib.ticker import MaxNLocator
 
 from realctl.report.claims import (
     Settings,
@@ -32,7 +33,7 @@ from realctl.report.claims import (
     per_seed,
 )
 from realctl.report.collect import Curve, curves_in, make_curve
-from realctl.report.plots import aggregate, curve_color, curve_label, style_ax
+from realctl.report.plots import aggregate, curve_label, style_ax
 
 EQUIVALENT, DIFFERENT, NOT_SHOWN = "equivalent", "different", "not shown"
 DEFAULT_MARGINS = {"cartpole": 25.0, "pendulum": 50.0, "frozenlake": 0.05}
@@ -173,10 +174,16 @@ def curves_frame(
     return pd.concat(parts, ignore_index=True)[list(CURVE_COLUMNS)]
 
 
+METRIC_LABELS = {"eval/return": "return (eval/return)", "model/cosine": "cosine (model/cosine)"}
+# Profile A and B in every panel: a hue each, so the two bands can be told apart where they
+# overlap (one hue per curve made them one blur), and the same pair in every panel.
+PROFILE_COLORS = ("C0", "C3")
+PANELS_PER_ROW = 3
+
+
 def plot_overlay(ax, data: pd.DataFrame, curve: Curve, profiles: tuple[str, str]):
-    """One curve of both profiles on ``ax``: A solid, B dashed, same colour; returns ax."""
-    color = curve_color(curve[0], curve[1])
-    for prof, style in zip(profiles, ("-", "--"), strict=True):
+    """One curve of both profiles on ``ax``: A solid, B dashed, a colour each; returns ax."""
+    for prof, style, color in zip(profiles, ("-", "--"), PROFILE_COLORS, strict=True):
         rows = data[(data["profile"] == prof) & (data["label"] == curve_label(*curve))]
         if rows.empty:
             continue
@@ -201,15 +208,22 @@ def figure(
     metric: str,
     xlabel: str,
 ) -> Figure:
-    """One panel per compared curve, its verdict in the panel's corner."""
+    """One panel per compared curve, its verdict in the panel's corner; at most
+    `PANELS_PER_ROW` panels a row (five in one row made a 3150x510 strip)."""
     n = max(1, len(results))
-    fig = Figure(figsize=(4.2 * n, 3.4), layout="constrained")
-    axes = fig.subplots(1, n, squeeze=False)[0]
+    ncols = min(n, PANELS_PER_ROW)
+    nrows = math.ceil(n / ncols)
+    fig = Figure(figsize=(4.2 * ncols, 3.4 * nrows), layout="constrained")
+    axes = fig.subplots(nrows, ncols, squeeze=False).ravel()
+    for ax in axes[len(results) :]:
+        ax.set_visible(False)
     for ax, res in zip(axes, results, strict=False):
         curve = make_curve(res.variant, res.eps, res.sweep)
         plot_overlay(ax, data, curve, (res.profile_a, res.profile_b))
         ax.set_xlabel(xlabel)
-        ax.set_ylabel(metric)
+        ax.set_ylabel(METRIC_LABELS.get(metric, metric))
+        if xlabel == "iteration":  # whole iterations only (ticks were 2.5, 7.5, ...)
+            ax.xaxis.set_major_locator(MaxNLocator(integer=True))
         if res.k:
             ax.text(
                 0.02, 0.02,

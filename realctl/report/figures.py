@@ -108,6 +108,10 @@ class WrongEnvError(ReportError):
     """The runs are of another env than the figure draws (fig4 of a FrozenLake grid)."""
 
 
+# How titles name an env (the runs' tag holds "frozenlake" or "FrozenLake-v1").
+ENV_TITLES = {"frozenlake": "FrozenLake", "cartpole": "CartPole", "pendulum": "Pendulum"}
+
+
 def env_family(env: str) -> str:
     """``"frozenlake"`` for the tag values ``frozenlake`` and ``FrozenLake-v1`` alike."""
     return re.sub(r"-v\d+$", "", str(env)).lower()
@@ -483,13 +487,14 @@ def adversary(
         )
     ax_c.axhline(0, color="0.5", linewidth=0.6)
     ax_c.set_xlabel(f"disagreement ({unit})")
-    ax_c.set_ylabel("picks_worst - random")
+    ax_c.set_ylabel("worst-member rate − random rate")
     ax_c.set_title("(c) leverage vs disagreement")
     if adv_curves:
         ax_c.legend(frameon=False, fontsize="small")
     style_ax(ax_c)
     parts.append(agg_l.assign(panel="c", metric=LEVERAGE))
-    fig.suptitle(f"{title or env}: what the adversary does (band: {band})")
+    name = title or ENV_TITLES.get(env_family(env), env or "all envs")
+    fig.suptitle(f"{name}: what the adversary does (band: {band})")
     data = pd.concat([p for p in parts if not p.empty], ignore_index=True)
     data = data.reindex(columns=list(ADVERSARY_COLUMNS))
     warn = seed_warning(df, DISAGREEMENT, disagree_curves, expected_seeds)

@@ -129,7 +129,8 @@ def render(
         L.append("")
         frac = summary["final_fraction"].iloc[0]
         L.append(
-            f"Per seed: final return = mean of the last {frac:.0%} of its eval/return points, "
+            f"Per seed: final = mean of the last {frac:.0%} of its eval/return points (the "
+            "success rate on FrozenLake, the average return on CartPole and Pendulum), "
             "AUC = mean of all its points; then mean ± the band's half-width over seeds. "
             "Also in [summary.csv](summary.csv)."
         )

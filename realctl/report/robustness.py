@@ -229,6 +229,8 @@ def plot_sweep(
         eps = None if pd.isna(first["eps"]) else float(first["eps"])
         color = curve_color(first["variant"], eps)
         x = rows["x"].to_numpy(dtype=float)
+        if "n_seeds" in rows:  # the seeds behind the curve, as in every curve figure's legend
+            label = f"{label} (n={int(rows['n_seeds'].max())})"
         ax.plot(x, rows["mean"].to_numpy(dtype=float), color=color, label=label, marker=".")
         ax.fill_between(
             x, rows["lo"].to_numpy(dtype=float), rows["hi"].to_numpy(dtype=float), color=color,
@@ -256,9 +258,11 @@ def plot_heatmap(
     vmin: float | None = None,
     vmax: float | None = None,
     nominal: tuple[float, float] | None = None,
+    cbar_label: str | None = None,
 ) -> Axes:
     """values (len(xs), len(ys)) as cells, x along the horizontal axis; the nominal setting
-    outlined. Tick labels are the swept values (the grid need not be evenly spaced)."""
+    outlined; the colorbar says what its colours are (``cbar_label``). Tick labels are the
+    swept values (the grid need not be evenly spaced)."""
     im = ax.imshow(
         np.asarray(values, dtype=float).T, origin="lower", aspect="auto", cmap=cmap,
         vmin=vmin, vmax=vmax,
@@ -278,7 +282,9 @@ def plot_heatmap(
             )
     if title:
         ax.set_title(title, fontsize="small")
-    ax.figure.colorbar(im, ax=ax, shrink=0.8)
+    cbar = ax.figure.colorbar(im, ax=ax, shrink=0.8)
+    if cbar_label:
+        cbar.set_label(cbar_label, fontsize="small")
     return ax
 
 
@@ -305,9 +311,12 @@ def sweep_figure(res: Results, band: str = "std") -> FigureResult:
             nominal=res.nominal.get(name),
             xlabel=name,
             ylabel=_ylabel(res.rcfg.env) if k == 0 else None,
-            legend=k == 0,
+            legend=False,
         )
         parts.append(agg.assign(panel=name))
+    handles, labels = axs[0].get_legend_handles_labels()
+    if handles:  # beside the panels: inside one it covered a band
+        fig.legend(handles, labels, loc="outside right upper", frameon=False, fontsize="x-small")
     env = ENV_TITLES.get(res.rcfg.env, res.grid)
     fig.suptitle(f"{env}: return under shifted physics (band: {band} over seeds)")
     data = (
@@ -364,11 +373,12 @@ def heatmap_figure(res: Results) -> FigureResult | None:
             plot_heatmap(
                 ax, mat, xs, ys, xlabel=xn, ylabel=yn, title=label, cmap="RdBu",
                 vmin=-lim, vmax=lim, nominal=nominal,
+                cbar_label=f"difference in {_ylabel(res.rcfg.env)}",
             )  # fmt: skip
         else:
             plot_heatmap(
                 ax, mat, xs, ys, xlabel=xn, ylabel=yn, title=f"{label} ({n} seeds)",
-                vmin=vmin, vmax=vmax, nominal=nominal,
+                vmin=vmin, vmax=vmax, nominal=nominal, cbar_label=_ylabel(res.rcfg.env),
             )  # fmt: skip
         variant, eps = curve if curve is not None else ("difference", e)
         for i, vx in enumerate(xs):

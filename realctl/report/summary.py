@@ -112,7 +112,8 @@ def markdown_table(table: pd.DataFrame) -> str:
     band = table["band"].iloc[0] if len(table) else "std"
     frac = table["final_fraction"].iloc[0] if len(table) else FINAL_FRACTION
     lines = [
-        f"| grid | instance | seeds | points | final return (last {frac:.0%}, ± {band}) "
+        # eval/return, not "return": on FrozenLake it is the success rate
+        f"| grid | instance | seeds | points | final eval/return (last {frac:.0%}, ± {band}) "
         f"| AUC (mean over points, ± {band}) |",
         "|---|---|---|---|---|---|",
     ]

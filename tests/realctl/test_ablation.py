@@ -107,3 +107,25 @@ def test_bootstrap_sum_pairs_by_seed_only_when_the_seeds_agree():
         [(a, 1.0), (c, -1.0)], resamples=200, confidence=0.95, rng=rng
     )
     assert not paired and eff == pytest.approx(2.0 - 2.5) and lo < eff < hi
+
+
+def test_forest_plot_labels_its_x_axes_and_no_tick_labels_collide():
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    fig = ablation.ablation_figure(_frame(), SWEEP, [0.3], Settings(resamples=200)).figure
+    FigureCanvasAgg(fig).draw()
+    axes = fig.axes[:3]
+    assert all(ax.get_xlabel() for ax in axes), [ax.get_xlabel() for ax in axes]
+    renderer = fig.canvas.get_renderer()
+
+    def boxes(ax):  # the tick labels drawn: those inside the axis' limits
+        lo, hi = sorted(ax.get_xlim())
+        ticks = [t for t in ax.xaxis.get_major_ticks() if lo <= t.get_loc() <= hi]
+        return [t.label1.get_window_extent(renderer) for t in ticks if t.label1.get_text()]
+
+    for left, right in zip(axes, axes[1:], strict=False):
+        last = max(boxes(left), key=lambda b: b.x1)
+        first = min(boxes(right), key=lambda b: b.x0)
+        assert last.x1 < first.x0, (last, first)  # "0.3" ran into "−0.4"
+    width = fig.get_window_extent(renderer).x1
+    assert all(b.x0 >= 0 and b.x1 <= width for ax in axes for b in boxes(ax))

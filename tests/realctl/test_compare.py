@@ -84,3 +84,40 @@ def test_cli_compare_of_a_profile_without_runs_is_one_line(tmp_path_factory, tmp
     )  # fmt: skip
     assert result.exit_code == 2
     assert "no FINISHED runs" in result.output and len(result.output.strip().splitlines()) == 1
+
+
+def _five_curves(profile: str) -> pd.DataFrame:
+    """REAL eps 0/0.3/0.6/0.9 and the baseline over 10 iterations, 3 seeds."""
+    rows = []
+    for variant, eps in [("real", e) for e in (0.0, 0.3, 0.6, 0.9)] + [("mean", np.nan)]:
+        for seed in range(3):
+            for step in range(1, 11):
+                rows.append((profile, variant, eps, seed, "eval/return", step, 100.0 + step))
+    cols = ["profile", "variant", "eps", "seed", "metric", "step", "value"]
+    return pd.DataFrame(rows, columns=cols)
+
+
+def test_the_figure_wraps_panels_and_tells_the_profiles_apart():
+    """Five curves were one 3150x510 strip with ticks at 2.5, 7.5 and both profiles' bands in
+    one hue per panel: now rows of at most three panels, whole iterations, a hue per profile."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.colors import to_hex
+
+    a, b = _five_curves("A"), _five_curves("B")
+    results = _run(a, b)
+    curves = [cmp.make_curve(r.variant, r.eps, r.sweep) for r in results]
+    data = cmp.curves_frame(
+        a, b, profile_a="A", profile_b="B", metric="eval/return", band="std", curves=curves
+    )
+    fig = cmp.figure(data, results, grid="cartpole", metric="eval/return", xlabel="iteration")
+    FigureCanvasAgg(fig).draw()
+    shown = [ax for ax in fig.axes if ax.get_visible()]
+    assert len(shown) == 5
+    width, height = fig.get_size_inches()
+    assert width / height < 3, (width, height)  # two rows of three, not one row of five
+    for ax in shown:
+        ticks = [t for t in ax.get_xticks() if ax.get_xlim()[0] <= t <= ax.get_xlim()[1]]
+        assert all(float(t).is_integer() for t in ticks), ticks
+        bands = [to_hex(c.get_facecolor()[0]) for c in ax.collections]
+        assert len(bands) == 2 and bands[0] != bands[1], bands
+        assert ax.get_ylabel() != "eval/return"  # a label, not the metric key alone

@@ -493,3 +493,25 @@ def test_default_profile_is_paper_whatever_ran_last(store, tmp_path):
         app, ["report", "fig2", "--tracking-uri", uri, "--profile", "smoke", "--out", str(tmp_path)]
     )
     assert res.exit_code == 2 and "the store has profile(s) paper, quick" in res.output
+
+
+def test_adversary_figure_titles_the_env_and_labels_its_axes_in_words():
+    """The title was `frozenlake: ...` (the tag value) and panel c's y label a metric key."""
+    rows = []
+    for variant, eps in (("real", 0.3), ("mean", np.nan)):
+        for seed in range(3):
+            for step in range(5):
+                metrics = {figures.DISAGREEMENT: 0.1 * step}
+                if variant == "real":
+                    metrics |= {figures.PICKS_WORST: 0.5, figures.PICKS_WORST_RANDOM: 0.3}
+                for metric, value in metrics.items():
+                    rows.append(
+                        {"grid": "frozenlake", "profile": "paper", "status": "FINISHED",
+                         "env": "frozenlake", "variant": variant, "eps": eps, "seed": seed,
+                         "metric": metric, "step": step, "value": value + 0.01 * seed,
+                         "run_id": f"{variant}{seed}"}
+                    )  # fmt: skip
+    fig = figures.adversary(pd.DataFrame(rows)).figure
+    assert fig.get_suptitle().startswith("FrozenLake: what the adversary does")
+    labels = [ax.get_ylabel() for ax in fig.axes]
+    assert labels and not [lb for lb in labels if "picks_worst" in lb or "/" in lb], labels

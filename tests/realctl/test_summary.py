@@ -78,7 +78,8 @@ def test_cli_summary_matches_an_independent_recomputation(store, tmp_path, band)
         ],
     )
     assert res.exit_code == 0, res.output
-    assert f"final return (last 10%, ± {band})" in res.output  # the markdown table
+    assert f"final eval/return (last 10%, ± {band})" in res.output  # the markdown table
+    assert "final return" not in res.output  # FrozenLake's eval/return is a success rate
     got = pd.read_csv(tmp_path / "summary.csv")
     assert list(got.columns) == list(sm.COLUMNS)
     assert list(dict.fromkeys(got["grid"])) == ["frozenlake", "cartpole", "pendulum"]
