@@ -9,6 +9,7 @@ from typer.core import TyperGroup
 
 from realctl.cli import export, report, reproduce, robustness, run, status, ui
 from realctl.cli.common import usage_line
+from realctl.version import code_version
 
 try:  # typer >= 0.20 carries its own copy of click
     from typer._click.exceptions import ClickException
@@ -54,8 +55,6 @@ app = typer.Typer(
 
 def _version(value: bool) -> None:
     if value:
-        from realctl.version import code_version
-
         typer.echo(f"realctl {code_version()}")
         raise typer.Exit()
 
