@@ -77,7 +77,8 @@ def run_worker(
         for line in proc.stdout:
             if line.startswith("@progress "):
                 i, n = line.split()[1:3]
-                progress.append((time.perf_counter() - t0, int(i), int(n)))
+                if int(i) > 0:  # 0/n comes before the first iteration: not an iteration's end
+                    progress.append((time.perf_counter() - t0, int(i), int(n)))
 
     reader = threading.Thread(target=read, daemon=True)
     reader.start()
