@@ -201,15 +201,16 @@ PINNED_KEYS = {
 def test_added_fields_at_their_neutral_value_keep_the_cell_hash():
     import dataclasses
 
-    from realctl.grid import ADDED_FIELDS, SCHEMA1_FIELDS, _family
+    from realctl.grid import ADDED_FIELDS, EXECUTION_FIELDS, SCHEMA1_FIELDS, _family
 
     exps = load(ROOT / "experiments.toml")
     for (grid, name), key in PINNED_KEYS.items():
         cell = next(c for c in exps.cells(grid, "paper") if c.name == name)
         fam = _family(cell.env)
         names = {f.name for f in dataclasses.fields(cell.config)}
-        # Every field is either from schema 1 or registered with its neutral value.
-        assert names - SCHEMA1_FIELDS[fam] <= set(ADDED_FIELDS[fam]), grid
+        # Every field is from schema 1, registered with its neutral value, or an execution
+        # field (never hashed).
+        assert names - SCHEMA1_FIELDS[fam] - set(EXECUTION_FIELDS) <= set(ADDED_FIELDS[fam]), grid
         neutral = dataclasses.replace(
             cell.config, **{k: v for k, v in ADDED_FIELDS[fam].items() if k in names}
         )
