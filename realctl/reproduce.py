@@ -23,7 +23,7 @@ from typing import Any
 
 import pandas as pd
 
-from realctl import schema
+from realctl import schema, store
 from realctl.grid import Cell, Experiments, GridError
 from realctl.report import claims as claims_mod
 from realctl.report import collect as col
@@ -178,7 +178,10 @@ def plan(
         used = None
         if todo and hasattr(todo[0].config, "precision"):
             used = prec.resolve(todo[0].config.precision, todo[0].env)
+        db = store.sqlite_path(tracking_uri)
         try:
+            if db is not None and not db.exists():
+                raise FileNotFoundError(db)  # no store yet: reading it would create it
             records = col.run_records(tracking_uri, grid, profile)
             measured = measured_seconds(records, cpu, used)
         except Exception:  # a store we cannot read yet: the probe only

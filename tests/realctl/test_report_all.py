@@ -202,7 +202,7 @@ def _status(exps, grid, profile, uri, cells):
     return _AllMissing(cells)
 
 
-def test_plan_uses_this_cpu_kinds_durations_else_a_probe(store, monkeypatch):
+def test_plan_uses_this_cpu_kinds_durations_else_a_probe(store, monkeypatch, tmp_path):
     from real.models import precision
     from tests.realctl.fake_store import FAKE_CPU
 
@@ -236,6 +236,10 @@ def test_plan_uses_this_cpu_kinds_durations_else_a_probe(store, monkeypatch):
     assert "probe" in g.source
     (g,) = rp.plan(exps, "paper", ["cartpole"], store.uri, 2, precision="fp32", **kw).grids
     assert "on this CPU kind" in g.source
+    # No store yet: the probe, and nothing created by planning.
+    missing = f"sqlite:///{tmp_path / 'none.db'}"
+    (g,) = rp.plan(exps, "paper", ["frozenlake"], missing, 2, **kw).grids
+    assert "probe" in g.source and not (tmp_path / "none.db").exists()
 
 
 def test_probe_runs_the_cells_own_code_and_scales_the_fit():
