@@ -17,6 +17,7 @@ from real.rng import Rngs
 from real.sink import MemorySink
 from realctl import schema
 from realctl.cli.main import app
+from tests.realctl.probe_grid import runs as grid_runs
 from tests.realctl.probe_grid import uri_for
 
 # A tiny Pendulum cell whose model fit blows up (lr 3 for Adam): imagined states run away, and
@@ -73,10 +74,9 @@ def test_status_resume_and_report_show_a_diverged_run(tmp_path):
     res = cli.invoke(app, ["run", "--grid", "pendulum", "--jobs", "1", *base])
     assert res.exit_code == 0, res.output
     c = MlflowClient(uri_for(tmp_path))
-    exp = c.get_experiment_by_name(schema.experiment_name("pendulum", "paper"))
-    runs = c.search_runs([exp.experiment_id])
-    assert len(runs) == 2
-    for r in runs:
+    found = grid_runs(tmp_path, "pendulum", "paper")
+    assert len(found) == 2
+    for r in found:
         assert r.info.status == "FINISHED"
         assert r.data.tags[schema.TAG_DIVERGED].startswith("diverged at iteration 1: eval/return")
         assert len(c.get_metric_history(r.info.run_id, "eval/return")) == 1

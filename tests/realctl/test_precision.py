@@ -7,7 +7,6 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
-from mlflow import MlflowClient
 from typer.testing import CliRunner
 
 from real.models import precision
@@ -15,6 +14,7 @@ from realctl import schema
 from realctl.cli.main import app
 from realctl.grid import load
 from realctl.report import provenance
+from tests.realctl.probe_grid import runs as grid_runs
 from tests.realctl.probe_grid import uri_for
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -73,9 +73,7 @@ def _run(tmp_path, *extra: str):
 
 
 def _runs(tmp_path) -> dict[str, object]:
-    c = MlflowClient(uri_for(tmp_path))
-    exp = c.get_experiment_by_name(schema.experiment_name("cartpole", "smoke"))
-    return {r.info.run_name: r for r in c.search_runs([exp.experiment_id])}
+    return {r.info.run_name: r for r in grid_runs(tmp_path, "cartpole", "smoke")}
 
 
 def test_runs_record_the_precision_used_and_resume_across_a_change(tmp_path, monkeypatch):

@@ -11,13 +11,13 @@ import types
 from pathlib import Path
 
 import pytest
-from mlflow import MlflowClient
 from typer.testing import CliRunner
 
 from real.models.precision import cpu_kind
 from realctl import schema
 from realctl.cli.main import app
 from realctl.execution import numerics
+from tests.realctl.probe_grid import runs as grid_runs
 from tests.realctl.probe_grid import uri_for
 
 ROOT = Path(__file__).resolve().parents[3]
@@ -99,11 +99,9 @@ def test_the_runner_starts_frozenlake_cells_portable_and_tags_them(tmp_path):
     for method in ("forkserver", "spawn"):
         res = CliRunner().invoke(app, [*args, "--start-method", method, "--force"])
         assert res.exit_code == 0, res.output
-    c = MlflowClient(uri_for(tmp_path))
-    exp = c.get_experiment_by_name(schema.experiment_name("frozenlake", "smoke"))
-    runs = c.search_runs([exp.experiment_id])
-    assert len(runs) == 2
-    for r in runs:
+    found = grid_runs(tmp_path, "frozenlake", "smoke")
+    assert len(found) == 2
+    for r in found:
         assert r.data.tags[schema.TAG_NUMERICS] == numerics.PORTABLE
         assert r.data.params["numerics"] == "portable"
         assert r.data.tags[schema.TAG_CPU] == cpu_kind()
