@@ -85,6 +85,7 @@ def emulated_bf16_warning(cells: list[Cell], source: str) -> str | None:
     bf16 grid bit for bit), but the user should know its price before the first cell. "auto"
     never picks emulated bf16. ``source`` names where the precision came from.
     """
+    from real.continuous import resolve_device
     from real.models import precision as prec
 
     devices = {
@@ -93,7 +94,7 @@ def emulated_bf16_warning(cells: list[Cell], source: str) -> str | None:
         if getattr(c.config, "precision", "fp32") == "bf16"
     }
     for dev in sorted(devices):
-        where = "cpu" if dev == "auto" and not _cuda() else ("cuda" if dev == "auto" else dev)
+        where = resolve_device(dev).type
         if prec.bf16_matmul_supported(where):
             continue
         cpu = f" ({prec.cpu_capability()})" if where == "cpu" else ""
@@ -103,12 +104,6 @@ def emulated_bf16_warning(cells: list[Cell], source: str) -> str | None:
             "here; --precision auto (or fp32) runs these cells at the fastest precision"
         )
     return None
-
-
-def _cuda() -> bool:
-    import torch
-
-    return torch.cuda.is_available()
 
 
 def run_grid(
