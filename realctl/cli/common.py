@@ -10,6 +10,8 @@ from typing import Annotated
 
 import typer
 
+from real.config import PRECISIONS as PRECISION_CHOICES  # a light module (no torch)
+
 # Imports inside the commands are local for start-up time (realctl/cli/__init__.py).
 
 DEFAULT_TRACKING_URI = "sqlite:///mlflow.db"
@@ -53,9 +55,6 @@ JobsOpt = Annotated[
     ),
 ]
 
-# Kept in step with real.config.PRECISIONS (a test checks): importing real.config here would
-# cost nothing, but the CLI's start-up imports stay minimal by rule.
-PRECISION_CHOICES = ("auto", "fp32", "bf16")
 PrecisionOpt = Annotated[
     str | None,
     typer.Option(

@@ -44,13 +44,6 @@ def test_bad_precision_is_refused():
         precision.resolve("fp16", "cartpole")
 
 
-def test_the_cli_choices_are_the_configs():
-    from real.config import PRECISIONS
-    from realctl.cli.common import PRECISION_CHOICES
-
-    assert PRECISION_CHOICES == PRECISIONS
-
-
 def test_precision_is_not_part_of_a_cells_identity_and_old_bf16_keys_still_match():
     exps = load(ROOT / "experiments.toml")
     paper = exps.cells("cartpole", "paper")[0]
