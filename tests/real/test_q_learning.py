@@ -256,7 +256,7 @@ def test_defaults_episode_cap_and_argument_errors() -> None:
         np.random.default_rng(0),
         eps_main=0.1,
     )
-    assert counts.tolist() == [300]
+    assert counts.tolist() == [300] and counts.dtype == np.int64
     # the adversary is greedy unless told otherwise: a frozen table preferring member 2
     q_adv = np.full((16, 4, 3), -0.5)
     q_adv[..., 2] = 0.0

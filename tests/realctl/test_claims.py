@@ -350,3 +350,34 @@ def test_numbers_intervals_and_windows_as_printed():
     r.margin = 0.05
     assert cl.markdown_table([r]).splitlines()[2].endswith("| a note; margin ±0.05 |")
     assert "    equivalence margin ±0.05" in cl.format_text([r], FAST).splitlines()
+
+
+def test_tables_headers_unpaired_seeds_and_notes_as_printed():
+    r = cl.Result("x", "g", "A claim", cl.NOT_SHOWN, effect=0.5, lo=0.1, hi=0.9)
+    r.interval, r.k, r.first_step, r.last_step = "90% bootstrap", 4, 0.0, 300.0
+    r.n_seeds, r.paired, r.metric, r.margin = "9 vs 10", False, cl.COSINE, 0.05
+    lines = cl.markdown_table([r]).splitlines()
+    assert lines[:2] == [
+        "| claim | verdict | effect (AUC diff) | interval | window | seeds | note |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    assert lines[2].endswith("| 9 vs 10 (unpaired) | margin ±0.05 |")  # "; " stripped
+    text = cl.format_text([r], FAST).splitlines()
+    assert text[1].endswith("; 9 vs 10 seeds, unpaired")
+    assert text[-2] == "" and text[-1].startswith("How: AUC = mean of the curve")
+    how = FAST.describe()
+    assert "95% percentile bootstrap interval" in how and "a 90% bootstrap interval (TOST)" in how
+    assert "B=2000 resamples, numpy default_rng(0)" in how and "needs >= 5 seeds" in how
+
+
+def test_evaluate_counts_runs_without_a_sweep_tag_as_their_own_combination():
+    """Runs stored before a grid had its [sweep] carry no sweep tag (NaN): they form the
+    untagged combination, reported under the plain claim id."""
+    better = lambda s, t: rising(s, t) + 0.2  # noqa: E731
+    old = frame({("real", 0.0): better, ("mean", None): rising}).assign(sweep=np.nan)
+    new = frame({("real", 0.0): rising, ("mean", None): better}).assign(sweep="delta=1")
+    results = cl.evaluate({"frozenlake": pd.concat([old, new])}, FAST, (FL_EPS0,))
+    assert [(r.id, r.verdict) for r in results] == [
+        ("frozenlake-eps0", cl.HOLDS),
+        ("frozenlake-eps0[delta=1]", cl.CONTRADICTED),
+    ]
