@@ -228,6 +228,7 @@ def q_learning_episodes(
     pool = max(_POOL, per_step * max_steps + 1)
     ep = 0
     while ep < len(starts):
+        last = ep
         ep = _imagine(
             q_main,
             q_adv2,
@@ -247,6 +248,8 @@ def q_learning_episodes(
             bool(lowest_ties),
             bool(separate_bootstrap),
         )
+        if ep == last:  # a pool too small for one whole episode would loop here for ever
+            raise RuntimeError(f"a pool of {pool} uniforms holds no episode of {max_steps} steps")
     return counts
 
 

@@ -294,3 +294,22 @@ def test_defaults_episode_cap_and_argument_errors() -> None:
             np.random.default_rng(0),
             eps_main=0.1,
         )
+
+
+def test_episodes_longer_than_the_uniform_pool() -> None:
+    """An episode that needs more uniforms than the default pool (2**16) gets a pool its size:
+    25k steps on a self-loop, with and without the separate bootstrap draw (4 or 3 a step)."""
+    for separate in (False, True):
+        counts = q_learning_episodes(
+            np.zeros((16, 4)),
+            None,
+            _to(0),
+            np.zeros(1, np.int64),
+            F.terminal,
+            F.reward,
+            np.random.default_rng(0),
+            eps_main=0.1,
+            max_steps=25_000,
+            separate_bootstrap=separate,
+        )
+        assert counts.tolist() == [25_000]
