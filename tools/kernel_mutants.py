@@ -2,7 +2,8 @@
 
 mutmut (make mutants) leaves decorated functions alone, so the compiled loops (`_choose`,
 `_row_max`, `_sample`, `_imagine`, `_evaluate`) get no mutants from it. This applies each
-one-line mutant below to the file in turn, runs the FrozenLake planner tests against it, and
+one-line mutant below to the file in turn, runs the planner tests (tests/real/test_q_learning.py,
+or the test files given as arguments) against it, and
 restores the file; it prints one line per mutant (killed or SURVIVED) and exits non-zero if
 any survived. Each mutant recompiles the kernels (numba caches by source), ~10-20 s apiece.
 
@@ -17,7 +18,8 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 TARGET = ROOT / "real" / "planners" / "q_learning.py"
-TESTS = ["tests/real/test_q_learning.py", "tests/real/test_frozenlake_switches.py"]
+# The planner's own tests; the ties and separate-bootstrap switches are tested there too.
+TESTS = sys.argv[1:] or ["tests/real/test_q_learning.py"]
 
 # (what it breaks, the exact text, its replacement); each text occurs once in the file
 MUTANTS = [
