@@ -313,3 +313,26 @@ def test_episodes_longer_than_the_uniform_pool() -> None:
             separate_bootstrap=separate,
         )
         assert counts.tolist() == [25_000]
+
+
+def test_the_next_action_is_chosen_after_the_update() -> None:
+    """A self-loop at S (reward 0), gamma 0.5, lr 1, greedy: step 1 lowers q[S, 0] from 0.5 to
+    0.25, below q[S, 1] = 0.4, so the next action (chosen after that update, as the
+    transitions happen) is 1, and step 2 sets q[S, 1] = 0.5 * 0.4. Choosing it before the
+    update would take action 0 again."""
+    q = np.zeros((16, 4))
+    q[0] = [0.5, 0.4, 0.0, 0.0]
+    q_learning_episodes(
+        q,
+        None,
+        _to(0),
+        np.zeros(1, np.int64),
+        F.terminal,
+        F.reward,
+        np.random.default_rng(0),
+        eps_main=0.0,
+        lr=1.0,
+        gamma=0.5,
+        max_steps=2,
+    )
+    np.testing.assert_allclose(q[0], [0.25, 0.2, 0.0, 0.0])
