@@ -381,3 +381,39 @@ def test_evaluate_counts_runs_without_a_sweep_tag_as_their_own_combination():
         ("frozenlake-eps0", cl.HOLDS),
         ("frozenlake-eps0[delta=1]", cl.CONTRADICTED),
     ]
+
+
+def test_same_pace_fields_pairing_resampling_and_notes():
+    flat = lambda s, t: 0.5 + noise(s, t) / 10  # noqa: E731
+    outlier = lambda s, t: flat(s, t) + (0.03 if s == 0 else 0.0)  # noqa: E731
+    curves = {("real", 0.0): outlier, ("real", 0.3): flat, ("mean", None): flat}
+    df = frame(curves, metric=cl.COSINE)
+    r = cl.check_same_pace(df, COSINE, FAST)
+    assert r.test == "TOST by bootstrap: every pairwise AUC difference within ±margin"
+    assert (r.k, r.first_step, r.last_step, r.n_seeds, r.paired) == (40, 0.0, 3900.0, "6", True)
+    assert r.verdict == cl.HOLDS and r.note.startswith("largest gap: REAL ε=0 - ")
+    # only seed 0 differs (by 0.03): resamples that leave it out give 0, so the interval runs
+    # from ~0 to ~0.03 * 3 / 6; one that never drew seed 0 would be ~[0, 0]
+    assert r.effect == pytest.approx(0.005, abs=1e-3) and r.lo < 0.001 and r.hi > 0.01
+    again = cl.check_same_pace(df, COSINE, FAST)
+    assert (again.lo, again.hi) == (r.lo, r.hi)  # rng_seed fixes the resamples
+    # seeds differ between curves: resampled per curve
+    curves_u = {**curves, ("mean", None): (flat, range(1, 6))}
+    u = cl.check_same_pace(frame(curves_u, metric=cl.COSINE), COSINE, FAST)
+    assert not u.paired and u.n_seeds == "6 / 6 / 5" and math.isfinite(u.lo)
+    # no baseline in the frame: the REAL instances are compared among themselves
+    no_base = frame({("real", 0.0): flat, ("real", 0.3): flat}, metric=cl.COSINE)
+    nb = cl.check_same_pace(no_base, COSINE, FAST)
+    assert (
+        nb.verdict == cl.HOLDS
+        and nb.note == "largest gap: REAL ε=0.3 - REAL ε=0"
+        or (nb.verdict == cl.HOLDS and nb.note == "largest gap: REAL ε=0 - REAL ε=0.3")
+    )
+    one = frame({("real", 0.0): (flat, [0]), ("mean", None): flat}, metric=cl.COSINE)
+    assert cl.check_same_pace(one, COSINE, FAST).note == "fewer than 2 seeds: REAL ε=0"
+    lone = frame({("real", 0.0): flat}, metric=cl.COSINE)
+    assert cl.check_same_pace(lone, COSINE, FAST).note == "fewer than 2 curves to compare"
+    short = frame(curves, metric=cl.COSINE, steps=[0])
+    assert cl.check_same_pace(short, COSINE, FAST).note == (
+        "the curves share fewer than 2 evaluation points"
+    )
