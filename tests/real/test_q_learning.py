@@ -12,6 +12,13 @@ from real.planners.q_learning import choose_action, greedy_return, q_learning_ep
 CFG = FrozenLakeConfig()
 F = frozenlake_facts(CFG)
 P = frozenlake_true_probs(CFG)
+
+
+def _episodes(q, q_adv, probs, starts, rng, **kw):
+    """`q_learning_episodes` on the thesis map's terminal states and rewards."""
+    return q_learning_episodes(q, q_adv, probs, starts, F.terminal, F.reward, rng, **kw)
+
+
 GAMMA = 0.99
 
 
@@ -46,10 +53,10 @@ def test_update_rule_and_sequential_order() -> None:
     p[0, 1, :, 15] = 1.0
     q = np.zeros((16, 4))
     rng = np.random.default_rng(0)
-    q_learning_episodes(q, None, p, np.array([0]), F.terminal, F.reward, rng, eps_main=0.1)
+    _episodes(q, None, p, np.array([0]), rng, eps_main=0.1)
     # q[0, a] was updated first, when q[1] was still 0; then q[1, a'] = 0.1 * 1.
     assert q[0].sum() == 0.0 and np.isclose(q[1].sum(), 0.1) and np.count_nonzero(q[1]) == 1
-    q_learning_episodes(q, None, p, np.array([0]), F.terminal, F.reward, rng, eps_main=0.0)
+    _episodes(q, None, p, np.array([0]), rng, eps_main=0.0)
     assert np.isclose(q[0].max(), 0.1 * GAMMA * 0.1)
 
 
@@ -57,7 +64,7 @@ def test_adversary_sign_and_bootstrap() -> None:
     # One member, S -> G: main gets +1, the adversary's own value is -1 (reward -r).
     q, q_adv = np.zeros((16, 4)), np.zeros((16, 4, 1))
     rng = np.random.default_rng(0)
-    q_learning_episodes(q, q_adv, _to(15), np.array([0]), F.terminal, F.reward, rng, eps_main=0.1)
+    _episodes(q, q_adv, _to(15), np.array([0]), rng, eps_main=0.1)
     assert np.isclose(q[0].sum(), 0.1) and np.isclose(q_adv[0].sum(), -0.1)
 
 
@@ -73,9 +80,7 @@ def test_q_learning_on_true_model_reaches_value_iteration_optimum() -> None:
     starts = np.where(rng.random(n) < 0.5, rng.integers(0, 16, n), F.start)
     starts = np.where(F.terminal[starts], F.start, starts)
     q = np.zeros((16, 4))
-    q_learning_episodes(
-        q, None, P[None], starts, F.terminal, F.reward, rng, eps_main=0.1, lr=0.1, gamma=GAMMA
-    )
+    _episodes(q, None, P[None], starts, rng, eps_main=0.1, lr=0.1, gamma=GAMMA)
     assert _success(q.argmax(1)) > best - 0.015
     assert abs(q[F.start].max() - q_star[F.start].max()) < 0.05
     # And the evaluation simulation agrees with the exact success rate.
@@ -92,12 +97,8 @@ def test_greedy_adversary_learns_the_worst_member() -> None:
     q, q_adv = np.zeros((16, 4)), np.zeros((16, 4, 3))
     rng = np.random.default_rng(0)
     starts = np.zeros(3000, dtype=np.int64)
-    q_learning_episodes(
-        q, q_adv, probs, starts, F.terminal, F.reward, rng, eps_main=0.1, eps_adv=0.0
-    )
-    counts = q_learning_episodes(
-        q, q_adv, probs, starts[:500], F.terminal, F.reward, rng, eps_main=0.1, eps_adv=0.0
-    )
+    _episodes(q, q_adv, probs, starts, rng, eps_main=0.1, eps_adv=0.0)
+    counts = _episodes(q, q_adv, probs, starts[:500], rng, eps_main=0.1, eps_adv=0.0)
     assert counts[1] / counts.sum() > 0.75  # a uniform pick would give 1/3
     # On the main player's greedy path the adversary's argmax is the bad member, and its value
     # (the adversary's own, -main's) is the highest there.
@@ -115,13 +116,11 @@ def test_random_adversary_and_determinism() -> None:
     runs = []
     for _ in range(2):
         q, q_adv = np.zeros((16, 4)), np.zeros((16, 4, 3))
-        counts = q_learning_episodes(
+        counts = _episodes(
             q,
             q_adv,
             probs,
             np.zeros(500, dtype=np.int64),
-            F.terminal,
-            F.reward,
             np.random.default_rng(3),
             eps_main=0.1,
             eps_adv=1.0,
@@ -171,12 +170,10 @@ def test_the_member_the_adversary_picks_is_the_one_that_steps() -> None:
     starts = np.where(rng.random(n) < 0.5, rng.integers(0, 16, n), F.start)
     starts = np.where(F.terminal[starts], F.start, starts)
     q_real, q_adv = np.zeros((16, 4)), np.zeros((16, 4, 3))
-    q_learning_episodes(
-        q_real, q_adv, probs, starts, F.terminal, F.reward, rng, eps_main=0.1, eps_adv=0.0
-    )
+    _episodes(q_real, q_adv, probs, starts, rng, eps_main=0.1, eps_adv=0.0)
     q_base = np.zeros((16, 4))
     mean = probs.mean(0, keepdims=True)
-    q_learning_episodes(q_base, None, mean, starts, F.terminal, F.reward, rng, eps_main=0.1)
+    _episodes(q_base, None, mean, starts, rng, eps_main=0.1)
     # measured: REAL 0.024, baseline 0.28 (constant lr 0.1 leaves noise of a few hundredths)
     assert q_real[F.start].max() < 0.06 < 0.12 < q_base[F.start].max()
 
@@ -188,13 +185,11 @@ def test_adversary_eps_mixes_in_uniform_picks_at_rate_eps() -> None:
     for eps in (0.0, 0.3, 0.6, 0.9):
         q, q_adv = np.zeros((16, 4)), np.full((16, 4, 3), -0.5)
         q_adv[..., 1] = -0.1
-        counts = q_learning_episodes(
+        counts = _episodes(
             q,
             q_adv,
             probs,
             np.zeros(3000, dtype=np.int64),
-            F.terminal,
-            F.reward,
             np.random.default_rng(1),
             eps_main=0.1,
             eps_adv=eps,
@@ -221,13 +216,11 @@ def test_adversary_bootstraps_with_the_max_over_members_at_the_next_action() -> 
         q_adv[1] = -0.9
         q_adv[1, 2] = [-1.0, -0.6, -0.2]
         before = q_adv.copy()
-        q_learning_episodes(
+        _episodes(
             q,
             q_adv,
             p,
             np.array([0]),
-            F.terminal,
-            F.reward,
             np.random.default_rng(0),
             eps_main=0.0,
             eps_adv=0.0,
@@ -246,13 +239,11 @@ def test_defaults_episode_cap_and_argument_errors() -> None:
 
     # S loops to itself: every episode runs to the cap, 100 steps by default
     loop = _to(0)
-    counts = q_learning_episodes(
+    counts = _episodes(
         np.zeros((16, 4)),
         None,
         loop,
         np.zeros(3, np.int64),
-        F.terminal,
-        F.reward,
         np.random.default_rng(0),
         eps_main=0.1,
     )
@@ -260,37 +251,31 @@ def test_defaults_episode_cap_and_argument_errors() -> None:
     # the adversary is greedy unless told otherwise: a frozen table preferring member 2
     q_adv = np.full((16, 4, 3), -0.5)
     q_adv[..., 2] = 0.0
-    counts = q_learning_episodes(
+    counts = _episodes(
         np.zeros((16, 4)),
         q_adv,
         np.concatenate([loop] * 3),
         np.zeros(3, np.int64),
-        F.terminal,
-        F.reward,
         np.random.default_rng(0),
         eps_main=0.1,
         lr=0.0,
     )
     assert counts.tolist() == [0, 0, 300]
     with pytest.raises(ValueError, match="without an adversary pass one table, got 3"):
-        q_learning_episodes(
+        _episodes(
             np.zeros((16, 4)),
             None,
             np.concatenate([loop] * 3),
             np.zeros(1, np.int64),
-            F.terminal,
-            F.reward,
             np.random.default_rng(0),
             eps_main=0.1,
         )
     with pytest.raises(ValueError, match=r"q_adv shape \(16, 4, 2\) does not match"):
-        q_learning_episodes(
+        _episodes(
             np.zeros((16, 4)),
             np.zeros((16, 4, 2)),
             np.concatenate([loop] * 3),
             np.zeros(1, np.int64),
-            F.terminal,
-            F.reward,
             np.random.default_rng(0),
             eps_main=0.1,
         )
@@ -300,13 +285,11 @@ def test_episodes_longer_than_the_uniform_pool() -> None:
     """An episode that needs more uniforms than the default pool (2**16) gets a pool its size:
     25k steps on a self-loop, with and without the separate bootstrap draw (4 or 3 a step)."""
     for separate in (False, True):
-        counts = q_learning_episodes(
+        counts = _episodes(
             np.zeros((16, 4)),
             None,
             _to(0),
             np.zeros(1, np.int64),
-            F.terminal,
-            F.reward,
             np.random.default_rng(0),
             eps_main=0.1,
             max_steps=25_000,
@@ -322,13 +305,11 @@ def test_the_next_action_is_chosen_after_the_update() -> None:
     update would take action 0 again."""
     q = np.zeros((16, 4))
     q[0] = [0.5, 0.4, 0.0, 0.0]
-    q_learning_episodes(
+    _episodes(
         q,
         None,
         _to(0),
         np.zeros(1, np.int64),
-        F.terminal,
-        F.reward,
         np.random.default_rng(0),
         eps_main=0.0,
         lr=1.0,
