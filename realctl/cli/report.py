@@ -58,6 +58,7 @@ COMMAND_ORDER = (
     "compare",
     "summary",
     "claims",
+    "convergence",
     "all",
 )
 
@@ -434,6 +435,90 @@ def claims(
     for warning in res.warnings:
         typer.secho(f"warning: {warning}", err=True, fg=typer.colors.YELLOW)
     typer.echo(f"wrote {res.paths[0]}")
+
+
+@app.command("convergence")
+def convergence(
+    grid: GridOpt = "pendulum",
+    profile: ProfileOpt = None,
+    reference: Annotated[
+        str | None,
+        typer.Option(
+            "--reference",
+            help="Profile whose median first reach this one's is compared with (candidate 0).",
+            show_default=False,
+        ),
+    ] = None,
+    window: Annotated[int, typer.Option("--window", help="Iterations per window.")] = 10,
+    max_drop: Annotated[
+        float, typer.Option("--max-drop", help="Collapsed: last window this far below best.")
+    ] = 150.0,
+    reach: Annotated[float, typer.Option("--reach", help="The return to reach.")] = -250.0,
+    max_collapsed: Annotated[
+        int, typer.Option("--max-collapsed", help="Collapsed runs allowed.")
+    ] = 1,
+    max_unreached: Annotated[
+        int | None,
+        typer.Option(
+            "--max-unreached",
+            help="Runs allowed never to reach --reach (default: any).",
+            show_default=False,
+        ),
+    ] = None,
+    max_slowdown: Annotated[
+        float,
+        typer.Option("--max-slowdown", help="Median first reach over the reference's, at most."),
+    ] = 1.5,
+    out: OutOpt = None,
+    tracking_uri: TrackingOpt = None,
+    config: ConfigOpt = None,
+) -> None:
+    """Score a grid's runs by the pre-registered convergence test (docs/REPRODUCTION.md).
+
+    Per run: diverged, best and last window, collapsed, first iteration reaching --reach; then
+    the verdict. The defaults are the Pendulum rule; the CartPole check is --reach 475 --max-drop
+    50 --max-collapsed 0 --max-unreached 0. Writes <out>/convergence-<grid>.csv.
+    """
+    from realctl.grid import GridError, load
+    from realctl.report import convergence as conv
+
+    try:
+        rule = conv.Rule(
+            window=window,
+            max_drop=max_drop,
+            reach=reach,
+            max_collapsed=max_collapsed,
+            max_unreached=max_unreached,
+            max_slowdown=max_slowdown,
+        )
+    except ValueError as exc:
+        raise fail(f"error: realctl report convergence: {exc}") from None
+    expected = None
+    try:
+        exps = load(config)
+        expected = len(exps.cells(grid, profile or DEFAULT_PROFILE))
+    except GridError:
+        pass  # a profile no longer in the toml can still be scored from the store
+    uri = None
+    try:
+        uri, profile = resolve_store_and_profile(tracking_uri, grid, profile)
+        res = conv.write_convergence(
+            uri,
+            grid,
+            profile,
+            out or Path("figures") / profile,
+            rule,
+            reference=reference,
+            expected_runs=expected,
+        )
+    except read_errors() as exc:
+        raise fail(error_line(exc, uri, (grid,), profile)) from None
+    typer.echo(conv.markdown_table(res.table))
+    typer.echo(f"{grid}/{profile}: {res.verdict.line()}")
+    for warning in res.warnings:
+        typer.secho(f"warning: {warning}", err=True, fg=typer.colors.YELLOW)
+    for path in res.paths:
+        typer.echo(f"wrote {path}")
 
 
 @app.command("summary")

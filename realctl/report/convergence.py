@@ -1,0 +1,257 @@
+"""Does a learner converge? Per run: diverged, collapsed, when it first reaches a return.
+
+The pre-registered test of docs/REPRODUCTION.md ("choosing a PPO that converges") scores each
+candidate's runs with this, the same rule for REAL and the baseline (`realctl report
+convergence`). Per run, over its eval/return points in step order:
+- ``diverged``: a point is NaN or infinite (the run stopped there, `realctl.diverged`);
+- ``best_window``: the best mean of ``window`` consecutive points, ``last_window`` the mean of
+  the last ``window``; ``drop = best_window - last_window``; ``collapsed``: drop > ``max_drop``;
+- ``first_reach``: the first iteration (1-based: how many iterations it took) whose return is
+  >= ``reach``; infinite if it never does, so it counts as later than any run that does.
+A verdict over the runs: no run diverges, at most ``max_collapsed`` collapse, at most
+``max_unreached`` never reach (None: any number), and, given a reference's median first reach,
+the median is at most ``max_slowdown`` times it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import pandas as pd
+
+RETURN = "eval/return"
+
+RUN_COLUMNS = (
+    "variant",
+    "eps",
+    "seed",
+    "run_id",
+    "iterations",
+    "diverged",
+    "best_window",
+    "last_window",
+    "drop",
+    "collapsed",
+    "first_reach",
+)
+
+
+@dataclass(frozen=True)
+class Rule:
+    """The thresholds of the test. Defaults: the Pendulum rule as pre-registered."""
+
+    window: int = 10
+    max_drop: float = 150.0
+    reach: float = -250.0
+    max_collapsed: int = 1
+    max_unreached: int | None = None
+    max_slowdown: float = 1.5
+
+    def __post_init__(self) -> None:
+        if self.window < 1:
+            raise ValueError(f"window: must be >= 1, not {self.window}")
+        if not self.max_drop >= 0:
+            raise ValueError(f"max drop: must be >= 0, not {self.max_drop}")
+        if self.max_collapsed < 0:
+            raise ValueError(f"max collapsed: must be >= 0, not {self.max_collapsed}")
+        if self.max_unreached is not None and self.max_unreached < 0:
+            raise ValueError(f"max unreached: must be >= 0, not {self.max_unreached}")
+        if not self.max_slowdown > 0:
+            raise ValueError(f"max slowdown: must be > 0, not {self.max_slowdown}")
+
+
+def score_run(values: np.ndarray, rule: Rule) -> dict:
+    """The per-run fields of `RUN_COLUMNS` (less the run's identity) for returns in step order.
+
+    A run shorter than ``window`` has no windows (NaN) and does not count as collapsed.
+    """
+    v = np.asarray(values, dtype=float)
+    finite = np.isfinite(v)
+    diverged = not finite.all()
+    # What a diverged run learned before it diverged: its windows are over the finite prefix.
+    upto = int(np.argmin(finite)) if diverged else len(v)
+    ok = v[:upto]
+    if len(ok) >= rule.window:
+        means = np.convolve(ok, np.ones(rule.window) / rule.window, mode="valid")
+        best, last = float(means.max()), float(means[-1])
+    else:
+        best = last = math.nan
+    drop = best - last
+    reached = np.flatnonzero(ok >= rule.reach)
+    return {
+        "iterations": len(v),
+        "diverged": diverged,
+        "best_window": best,
+        "last_window": last,
+        "drop": drop,
+        "collapsed": bool(drop > rule.max_drop),
+        "first_reach": float(reached[0] + 1) if len(reached) else math.inf,
+    }
+
+
+def run_table(frame: pd.DataFrame, rule: Rule, metric: str = RETURN) -> pd.DataFrame:
+    """One row per run (`RUN_COLUMNS`) from a tidy `collect` frame; baseline last, then seed."""
+    sub = frame[frame["metric"] == metric]
+    rows = []
+    for run_id, g in sub.groupby("run_id", sort=False):
+        first = g.iloc[0]
+        values = g.sort_values("step")["value"].to_numpy(dtype=float)
+        rows.append(
+            {
+                "variant": first["variant"],
+                "eps": first["eps"],
+                "seed": int(first["seed"]),
+                "run_id": run_id,
+                **score_run(values, rule),
+            }
+        )
+    table = pd.DataFrame(rows, columns=list(RUN_COLUMNS))
+    table = table.sort_values(["variant", "eps", "seed"], ascending=[False, True, True])
+    return table.reset_index(drop=True)
+
+
+@dataclass
+class Verdict:
+    """The test over one candidate's runs; ``reasons`` names each criterion that failed."""
+
+    runs: int
+    diverged: int
+    collapsed: int
+    unreached: int
+    median_first_reach: float
+    reference_median: float | None
+    accepted: bool
+    reasons: list[str] = field(default_factory=list)
+
+    @property
+    def slowdown(self) -> float:
+        """Median first reach over the reference's (NaN without a reference)."""
+        if self.reference_median is None:
+            return math.nan
+        return self.median_first_reach / self.reference_median
+
+    def line(self) -> str:
+        ref = ""
+        if self.reference_median is not None:
+            ref = f" (reference {self.reference_median:g}, ratio {self.slowdown:.2f})"
+        head = "accepted" if self.accepted else "rejected: " + "; ".join(self.reasons)
+        return (
+            f"{head} | runs {self.runs}, diverged {self.diverged}, collapsed {self.collapsed}, "
+            f"never reach {self.unreached}, median first reach {self.median_first_reach:g}{ref}"
+        )
+
+
+def verdict(table: pd.DataFrame, rule: Rule, reference_median: float | None = None) -> Verdict:
+    """Apply ``rule`` to a `run_table`. ``reference_median``: candidate 0's median first reach."""
+    if table.empty:
+        raise ValueError("no runs to score")
+    first = table["first_reach"].to_numpy(dtype=float)
+    median = float(np.median(first))
+    diverged = int(table["diverged"].sum())
+    collapsed = int(table["collapsed"].sum())
+    unreached = int(np.isinf(first).sum())
+    reasons = []
+    if diverged:
+        reasons.append(f"{diverged} diverged (allowed 0)")
+    if collapsed > rule.max_collapsed:
+        reasons.append(f"{collapsed} collapsed (allowed {rule.max_collapsed})")
+    if rule.max_unreached is not None and unreached > rule.max_unreached:
+        reasons.append(f"{unreached} never reach {rule.reach:g} (allowed {rule.max_unreached})")
+    if reference_median is not None and not median <= rule.max_slowdown * reference_median:
+        reasons.append(
+            f"median first reach {median:g} > {rule.max_slowdown:g} x {reference_median:g}"
+        )
+    return Verdict(
+        runs=len(table),
+        diverged=diverged,
+        collapsed=collapsed,
+        unreached=unreached,
+        median_first_reach=median,
+        reference_median=reference_median,
+        accepted=not reasons,
+        reasons=reasons,
+    )
+
+
+def markdown_table(table: pd.DataFrame) -> str:
+    """The run table as markdown, one line per run (returns rounded to 1 decimal)."""
+    lines = [
+        "| run | iterations | diverged | best window | last window | drop | collapsed | "
+        "first reach |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for r in table.itertuples():
+        name = "baseline" if r.variant == "mean" else f"{r.variant} eps={r.eps:g}"
+        first = "never" if math.isinf(r.first_reach) else f"{r.first_reach:g}"
+        lines.append(
+            f"| {name} s{r.seed} | {r.iterations} | {'yes' if r.diverged else 'no'} | "
+            f"{r.best_window:.1f} | {r.last_window:.1f} | {r.drop:.1f} | "
+            f"{'yes' if r.collapsed else 'no'} | {first} |"
+        )
+    return "\n".join(lines)
+
+
+@dataclass
+class ConvergenceOutput:
+    table: pd.DataFrame
+    verdict: Verdict
+    warnings: list[str]
+    paths: list = field(default_factory=list)
+
+
+def reference_median(tracking_uri: str, grid: str, profile: str, rule: Rule) -> float:
+    """The median first reach of ``grid/profile``'s FINISHED runs (the reference candidate)."""
+    from realctl.report import collect as col
+
+    frame = col.collect_finished(tracking_uri, grid, profile, [RETURN])
+    return verdict(run_table(frame, rule), rule).median_first_reach
+
+
+def write_convergence(
+    tracking_uri: str,
+    grid: str,
+    profile: str,
+    out,
+    rule: Rule,
+    *,
+    reference: str | None = None,
+    expected_runs: int | None = None,
+    report_version: str | None = None,
+) -> ConvergenceOutput:
+    """Score ``grid/profile``'s FINISHED runs by ``rule``, against ``reference``'s median first
+    reach if given; writes ``<out>/convergence-<grid>.csv`` (one row per run) and its sidecar.
+
+    ``expected_runs`` (the grid's cell count): fewer finished runs is a warning, since a verdict
+    on part of a candidate can change. Raises `collect.NoRunsError` if there is no run.
+    """
+    from realctl.report import collect as col
+    from realctl.report import tables
+
+    data, missing = tables.gather(tracking_uri, profile, grids=(grid,), metrics=(RETURN,))
+    if grid not in data:
+        raise col.NoRunsError(f"{grid}/{profile}: {missing[grid]} at {tracking_uri}")
+    table = run_table(data[grid].frame, rule)
+    ref = None if reference is None else reference_median(tracking_uri, grid, reference, rule)
+    result = verdict(table, rule, ref)
+    warnings = []
+    if data[grid].version_warning:
+        warnings.append(f"{grid}: {data[grid].version_warning}")
+    if expected_runs is not None and len(table) < expected_runs:
+        warnings.append(
+            f"{grid}/{profile}: {len(table)} of {expected_runs} runs finished; "
+            "the verdict is on part of the candidate"
+        )
+    out.mkdir(parents=True, exist_ok=True)
+    paths = tables.write_grids_table(
+        out / f"convergence-{grid}.csv",
+        table,
+        "convergence",
+        data,
+        profile=profile,
+        band=None,
+        tracking_uri=tracking_uri,
+        report_version=tables._report_version(report_version),
+    )
+    return ConvergenceOutput(table, result, warnings, paths)
