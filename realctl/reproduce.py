@@ -357,6 +357,7 @@ def report_all(
     )
 
     frames = {g: d.frame for g, d in data.items()}
+    aggregate_md = _aggregate(frames, data, out, prov_kw, res)
     res.summary = summary_mod.summarize(frames, band)
     res.claims = claims_mod.evaluate(frames, settings, missing=missing)
     out.mkdir(parents=True, exist_ok=True)
@@ -398,11 +399,25 @@ def report_all(
         claims_settings=settings,
         summary=res.summary,
         robustness=robust_md.markdown_section(robust),
+        aggregate=aggregate_md,
     )
     report = out / "REPORT.md"
     report.write_text(text)
     res.written.append(report)
     return res
+
+
+def _aggregate(frames, data, out, prov_kw, res) -> str:
+    """The aggregate over tasks (`realctl.report.aggregate`, as `report aggregate` draws it):
+    written under ``out``; its REPORT.md section, or "" with a note when there is none."""
+    from realctl.report import aggregate as agg
+
+    result = agg.aggregate(frames)
+    if result.figure is None:
+        res.notes.append("aggregate: skipped (" + ("; ".join(result.notes) or "no runs") + ")")
+        return ""
+    res.written += agg.save(result, data, out, **prov_kw)
+    return agg.markdown_section(result)
 
 
 def _robustness_reports(

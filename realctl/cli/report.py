@@ -11,6 +11,7 @@ runs differ in a param other than the seed is refused. They live under `realctl.
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from enum import StrEnum
 from pathlib import Path
@@ -58,6 +59,7 @@ COMMAND_ORDER = (
     "compare",
     "summary",
     "claims",
+    "aggregate",
     "convergence",
     "all",
 )
@@ -435,6 +437,46 @@ def claims(
     for warning in res.warnings:
         typer.secho(f"warning: {warning}", err=True, fg=typer.colors.YELLOW)
     typer.echo(f"wrote {res.paths[0]}")
+
+
+@app.command("aggregate")
+def aggregate_cmd(
+    profile: ProfileOpt = None,
+    out: OutOpt = None,
+    resamples: ResamplesOpt = None,
+    rng_seed: RngSeedOpt = None,
+    fmt: FormatOpt = Format.png,
+    tracking_uri: TrackingOpt = None,
+) -> None:
+    """Over every task with finished runs: IQM, mean, probability of improvement, profiles.
+
+    Each run's final return is normalised per task (0 = a uniformly random policy, 1 = the
+    best return); the statistics and their stratified bootstrap intervals are rliable's.
+    Writes <out>/aggregate.<format>, aggregate.csv and aggregate_scores.csv (default
+    figures/<profile>).
+    """
+    from realctl.report import aggregate as agg
+
+    settings = agg.Settings()
+    if resamples is not None:
+        settings = dataclasses.replace(settings, resamples=resamples)
+    if rng_seed is not None:
+        settings = dataclasses.replace(settings, rng_seed=rng_seed)
+    uri = None
+    try:
+        uri, profile = resolve_multi_grid_store(tracking_uri, profile, require_runs=True)
+        res = agg.write_aggregate(
+            uri, profile, out or Path("figures") / profile, settings, formats=(fmt.value,)
+        )
+    except read_errors() as exc:
+        raise fail(error_line(exc, uri, None, profile)) from None
+    typer.echo(agg.markdown_table(res.result.table))
+    for note in res.result.notes:
+        typer.echo(f"note: {note}")
+    for warning in res.warnings:
+        typer.secho(f"warning: {warning}", err=True, fg=typer.colors.YELLOW)
+    for path in res.paths:
+        typer.echo(f"wrote {path}")
 
 
 @app.command("convergence")

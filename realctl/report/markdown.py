@@ -9,8 +9,10 @@ Layout (`render`):
    figures and grids that were skipped and why.
 4. ``## Robustness`` (only when `realctl robustness` results exist): per grid the robustness
    table, its claims and figures (`realctl.report.robustness.markdown_section`).
-5. ``## Summary``: final return and AUC per grid and instance.
-6. ``## Settings``: per grid the runs found (seeds, instances, code versions) and every param the
+5. ``## Aggregate over tasks`` (when some grid's env has a score range): IQM, mean and the
+   probability of improvement over tasks (`realctl.report.aggregate.markdown_section`).
+6. ``## Summary``: final return and AUC per grid and instance.
+7. ``## Settings``: per grid the runs found (seeds, instances, code versions) and every param the
    grid's runs share, i.e. the settings actually used (read from the runs, not the config file).
 
 Pure: returns a string; `realctl.reproduce.report_all` writes it.
@@ -71,6 +73,7 @@ def render(
     summary: pd.DataFrame | None,
     generated: str | None = None,
     robustness: str = "",
+    aggregate: str = "",
 ) -> str:
     generated = generated or _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M UTC")
     L: list[str] = []
@@ -122,6 +125,10 @@ def render(
 
     if robustness:  # `realctl.report.robustness.markdown_section`, when results exist
         L.append(robustness)
+        L.append("")
+
+    if aggregate:  # `realctl.report.aggregate.markdown_section`, when there is one
+        L.append(aggregate)
         L.append("")
 
     L.append("## Summary")

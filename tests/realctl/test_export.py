@@ -40,7 +40,7 @@ def test_export_writes_every_stored_point_of_every_status(store, tmp_path):
     )
     assert res.exit_code == 0, res.output
     assert str(out) in res.output
-    df = pd.read_csv(out)
+    df = pd.read_csv(out, float_precision="round_trip")  # exact on pandas 2 and 3
     assert list(df.columns) == list(col.EXPORT_COLUMNS)
     assert set(df["status"]) == {"FINISHED", "FAILED", "KILLED", "RUNNING"}
     ids = [rid for (g, p, *_), rid in store.runs.items() if (g, p) == ("frozenlake", "paper")]

@@ -46,7 +46,7 @@ def test_report_all_writes_every_figure_table_and_report(everything):
         for ext in ("png", "pdf", "csv", "provenance.json"):
             assert (out / f"{name}.{ext}").stat().st_size > 0, (name, ext)
     assert (out / "fig2.pdf").read_bytes()[:5] == b"%PDF-"
-    for name in ("summary", "claims"):
+    for name in ("summary", "claims", "aggregate", "aggregate_scores"):
         assert (out / f"{name}.csv").exists() and (out / f"{name}.provenance.json").exists()
     # The curve CSVs keep their documented columns: provenance lives beside them.
     assert list(pd.read_csv(out / "fig4.csv").columns) == list(figures.CURVE_COLUMNS)
@@ -55,9 +55,11 @@ def test_report_all_writes_every_figure_table_and_report(everything):
         "# REAL reproduction report: profile `paper`",
         "## Claims",
         "## Figures",
+        "## Aggregate over tasks",
         "## Summary",
         "## Settings",
         "*How the claims are tested:*",
+        "![aggregate](aggregate.png)",
     ):
         assert head in text
     for name in FIGS:
@@ -102,6 +104,17 @@ def test_claims_and_summary_in_report_all_match_the_commands(store, everything, 
     assert res.exit_code == 0, res.output
     again = pd.read_csv(tmp_path / "claims.csv")
     pd.testing.assert_frame_equal(claims, again)  # same RNG seed: same intervals
+
+
+def test_the_aggregate_in_report_all_is_the_commands(store, everything, tmp_path):
+    out, _ = everything
+    res = runner.invoke(
+        app,
+        ["report", "aggregate", "--tracking-uri", store.uri, "-p", "paper", "-o", str(tmp_path)],
+    )
+    assert res.exit_code == 0, res.output
+    for name in ("aggregate.csv", "aggregate_scores.csv"):
+        pd.testing.assert_frame_equal(pd.read_csv(out / name), pd.read_csv(tmp_path / name))
 
 
 # --- a small store of our own: one config per curve, code versions ---------------------------
