@@ -32,7 +32,7 @@ from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
 from realctl.report.collect import curve_sweep, curves_in, select_curve
-from realctl.report.figures import FigureResult
+from realctl.report.figures import FigureResult, env_family
 from realctl.report.plots import curve_color, curve_label, style_ax
 from realctl.report.summary import FINAL_FRACTION, RETURN, per_seed_stats
 
@@ -49,14 +49,21 @@ class ScoreRange:
 # measured with real.envs.make_frozenlake / real.continuous_envs.make_env; the value is the mean
 # over the episodes named (seed 12345), its standard error beside it. Best: the highest return
 # the task allows. tests/realctl/test_aggregate.py measures the random policy again.
+# Keyed by `task_key` of the runs' env tag.
 SCORE_RANGES: dict[str, ScoreRange] = {
     # The thesis's map, 100-step limit: 20,000 episodes, 0.0527 +- 0.0016 success.
-    "FrozenLake-v1": ScoreRange(random=0.0527, best=1.0),
+    "frozenlake": ScoreRange(random=0.0527, best=1.0),
     # 5,000 episodes: 22.26 +- 0.17; the 500-step cap.
-    "CartPole-v1": ScoreRange(random=22.26, best=500.0),
+    "cartpole": ScoreRange(random=22.26, best=500.0),
     # 1,000 episodes of 200 steps: -1234.1 +- 9.1; a cost >= 0 every step, so at most 0.
-    "Pendulum-v1": ScoreRange(random=-1234.1, best=0.0),
+    "pendulum": ScoreRange(random=-1234.1, best=0.0),
 }
+
+
+def task_key(env: str) -> str:
+    """The `SCORE_RANGES` key of an env tag: ``cartpole`` for ``cartpole`` and ``CartPole-v1``,
+    ``invertedpendulum`` for ``inverted_pendulum`` and ``InvertedPendulum-v5``."""
+    return env_family(env).replace("_", "")
 
 COMPARED = (("real", 0.0), ("mean", None))  # probability that the first improves on the second
 SCORE_COLUMNS = ("grid", "env", "label", "variant", "eps", "seed", "final_return", "score")
@@ -77,9 +84,9 @@ class Settings:
         )
 
 
-def normalise(env_id: str, returns: np.ndarray) -> np.ndarray:
-    """Scores of ``returns`` on ``env_id``: 0 = a random policy, 1 = the best return."""
-    r = SCORE_RANGES[env_id]
+def normalise(env: str, returns: np.ndarray) -> np.ndarray:
+    """Scores of ``returns`` on ``env`` (an env tag): 0 = a random policy, 1 = the best."""
+    r = SCORE_RANGES[task_key(env)]
     return (np.asarray(returns, dtype=float) - r.random) / (r.best - r.random)
 
 
@@ -97,7 +104,7 @@ def score_frame(
         if sub.empty:
             continue
         env_id = str(sub["env"].iloc[0])
-        if env_id not in SCORE_RANGES:
+        if task_key(env_id) not in SCORE_RANGES:
             notes.append(f"{grid}: no score range for {env_id}; left out of the aggregate")
             continue
         for curve in curves_in(sub):
@@ -358,7 +365,7 @@ def markdown_section(agg: Aggregate, settings: Settings = Settings()) -> str:
     norm = "; ".join(
         f"{env}: random {r.random:g}, best {r.best:g}"
         for env, r in SCORE_RANGES.items()
-        if env in set(agg.scores["env"])
+        if env in {task_key(e) for e in agg.scores["env"]}
     )
     parts = [
         "## Aggregate over tasks",

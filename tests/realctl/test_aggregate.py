@@ -44,9 +44,9 @@ def _random_returns(env, n: int, seed: int) -> np.ndarray:
 @pytest.mark.parametrize(
     ("env_id", "make", "episodes"),
     [
-        ("FrozenLake-v1", lambda: make_frozenlake(FrozenLakeConfig()), 6000),
-        ("CartPole-v1", lambda: make_env("cartpole"), 1500),
-        ("Pendulum-v1", lambda: make_env("pendulum"), 150),
+        ("frozenlake", lambda: make_frozenlake(FrozenLakeConfig()), 6000),
+        ("cartpole", lambda: make_env("cartpole"), 1500),
+        ("pendulum", lambda: make_env("pendulum"), 150),
     ],
 )
 def test_the_random_policy_constants_match_a_fresh_measurement(env_id, make, episodes):
@@ -59,6 +59,8 @@ def test_the_random_policy_constants_match_a_fresh_measurement(env_id, make, epi
 def test_scores_are_zero_at_the_random_policy_and_one_at_the_best_return():
     for env_id, r in agg.SCORE_RANGES.items():
         assert agg.normalise(env_id, np.array([r.random, r.best])) == pytest.approx([0.0, 1.0])
+    assert agg.task_key("CartPole-v1") == agg.task_key("cartpole") == "cartpole"
+    assert agg.task_key("InvertedPendulum-v5") == agg.task_key("inverted_pendulum")
     # Pendulum's best is 0 and its returns negative: a better return is a higher score.
     assert agg.normalise("Pendulum-v1", np.array([-200.0]))[0] == pytest.approx(1 - 200 / 1234.1)
 
