@@ -65,6 +65,7 @@ def task_key(env: str) -> str:
     ``invertedpendulum`` for ``inverted_pendulum`` and ``InvertedPendulum-v5``."""
     return env_family(env).replace("_", "")
 
+
 COMPARED = (("real", 0.0), ("mean", None))  # probability that the first improves on the second
 SCORE_COLUMNS = ("grid", "env", "label", "variant", "eps", "seed", "final_return", "score")
 ESTIMATE_COLUMNS = ("statistic", "label", "point", "lo", "hi", "n_tasks", "n_runs", "tasks")
