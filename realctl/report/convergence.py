@@ -201,12 +201,21 @@ class ConvergenceOutput:
     paths: list = field(default_factory=list)
 
 
+def latest_runs(records: pd.DataFrame) -> set[str]:
+    """The run id of each cell's most recent run in `collect.run_records` rows."""
+    last = records.sort_values("start_time", kind="stable").groupby("cell").tail(1)
+    return set(last["run_id"])
+
+
 def reference_median(tracking_uri: str, grid: str, profile: str, rule: Rule) -> float:
-    """The median first reach of ``grid/profile``'s FINISHED runs (the reference candidate)."""
+    """The median first reach of ``grid/profile``'s latest FINISHED run per cell (the reference
+    candidate's)."""
     from realctl.report import collect as col
 
     frame = col.collect_finished(tracking_uri, grid, profile, [RETURN])
-    return verdict(run_table(frame, rule), rule).median_first_reach
+    latest = latest_runs(col.run_records(tracking_uri, grid, profile))
+    table = run_table(frame[frame["run_id"].isin(latest)], rule)
+    return verdict(table, rule).median_first_reach
 
 
 def write_convergence(
@@ -232,10 +241,18 @@ def write_convergence(
     data, missing = tables.gather(tracking_uri, profile, grids=(grid,), metrics=(RETURN,))
     if grid not in data:
         raise col.NoRunsError(f"{grid}/{profile}: {missing[grid]} at {tracking_uri}")
-    table = run_table(data[grid].frame, rule)
+    latest = latest_runs(data[grid].records)
+    frame = data[grid].frame
+    table = run_table(frame[frame["run_id"].isin(latest)], rule)
     ref = None if reference is None else reference_median(tracking_uri, grid, reference, rule)
     result = verdict(table, rule, ref)
     warnings = []
+    older = frame.loc[~frame["run_id"].isin(latest), "run_id"].nunique()
+    if older:
+        warnings.append(
+            f"{grid}/{profile}: {older} older FINISHED run(s) of a cell left out (a rerun, "
+            "e.g. --force): each cell is scored by its latest run"
+        )
     if data[grid].version_warning:
         warnings.append(f"{grid}: {data[grid].version_warning}")
     if expected_runs is not None and len(table) < expected_runs:

@@ -90,3 +90,11 @@ def test_status_resume_and_report_show_a_diverged_run(tmp_path):
     rep = cli.invoke(app, ["report", "fig5", "--out", str(tmp_path / "f"), *base])
     assert rep.exit_code == 0, rep.output
     assert "diverged runs" in rep.output and "seed 0 from step 1" in rep.output
+    conv = cli.invoke(
+        app,
+        ["report", "convergence", "--grid", "pendulum", "--out", str(tmp_path / "c"), *base],
+    )
+    assert conv.exit_code == 0, conv.output
+    # Each cell's latest run (the --force rerun) is scored; the first attempts are named.
+    assert "rejected: 2 diverged (allowed 0)" in conv.output
+    assert "2 older FINISHED run(s) of a cell left out" in conv.output
