@@ -57,6 +57,11 @@ SCORE_RANGES: dict[str, ScoreRange] = {
     "cartpole": ScoreRange(random=22.26, best=500.0),
     # 1,000 episodes of 200 steps: -1234.1 +- 9.1; a cost >= 0 every step, so at most 0.
     "pendulum": ScoreRange(random=-1234.1, best=0.0),
+    # gymnasium's MuJoCo tasks, 1000-step limit. 5,000 episodes: 5.110 +- 0.051; 1 a step alive.
+    "invertedpendulum": ScoreRange(random=5.110, best=1000.0),
+    # 2,000 episodes: 47.16 +- 0.39. Best: 9.36 a step, the alive bonus 10 less the distance
+    # penalty (1.2 - 2)^2 = 0.64 of the upright tip (it can be no higher), for 1000 steps.
+    "inverteddoublependulum": ScoreRange(random=47.16, best=9360.0),
 }
 
 
