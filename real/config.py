@@ -204,11 +204,24 @@ class FrozenLakeConfig:
         return "frozenlake"
 
 
+# The envs of the continuous-state loop (real/continuous.py): the thesis's two, then gymnasium's
+# MuJoCo InvertedPendulum-v5 and InvertedDoublePendulum-v5 (real/mujoco_envs.py).
+CONTINUOUS_ENVS: tuple[str, ...] = (
+    "cartpole",
+    "pendulum",
+    "inverted_pendulum",
+    "inverted_double_pendulum",
+)
+
+
 @dataclass(frozen=True)
 class ContinuousConfig:
-    """One CartPole-v1 or Pendulum-v1 cell (thesis Table 2). Step unit: iterations."""
+    """One cell of a continuous-state env (CONTINUOUS_ENVS; thesis Table 2). Step unit:
+    iterations."""
 
-    env: Literal["cartpole", "pendulum"] = "cartpole"
+    env: Literal["cartpole", "pendulum", "inverted_pendulum", "inverted_double_pendulum"] = (
+        "cartpole"
+    )
     variant: Variant = "real"
     eps: float = 0.0
     n_members: int = 3
@@ -298,8 +311,10 @@ class ContinuousConfig:
 
     def __post_init__(self) -> None:
         _check_common(self)
-        if self.env not in ("cartpole", "pendulum"):
-            raise ConfigError("env", f"must be cartpole or pendulum, got {self.env!r}")
+        if self.env not in CONTINUOUS_ENVS:
+            raise ConfigError(
+                "env", f"must be one of {', '.join(CONTINUOUS_ENVS)}, got {self.env!r}"
+            )
         if self.precision not in PRECISIONS:
             raise ConfigError(
                 "precision", f"must be one of {', '.join(PRECISIONS)}, got {self.precision!r}"
@@ -340,22 +355,27 @@ def config_class(env: str) -> type[FrozenLakeConfig] | type[ContinuousConfig]:
     """The config dataclass for an env name."""
     if env == "frozenlake":
         return FrozenLakeConfig
-    if env in ("cartpole", "pendulum"):
+    if env in CONTINUOUS_ENVS:
         return ContinuousConfig
-    raise ConfigError("env", f"unknown env {env!r}; expected frozenlake, cartpole or pendulum")
+    raise ConfigError("env", f"unknown env {env!r}; expected one of {', '.join(ENVS)}")
 
 
-ENVS: tuple[str, ...] = ("frozenlake", "cartpole", "pendulum")
+ENVS: tuple[str, ...] = ("frozenlake", *CONTINUOUS_ENVS)
 
 
 # ------------------------------------------------------------------------ robustness sweeps
 
 # Physical parameters a sweep may vary, per env, by gymnasium's own attribute names (the
-# FrozenLake-v1 constructor's `success_rate`; CartPoleEnv's and PendulumEnv's attributes).
+# FrozenLake-v1 constructor's `success_rate`; CartPoleEnv's and PendulumEnv's attributes); the
+# MuJoCo tasks' by multipliers of their XML's values (real/mujoco_envs.py: pole and cart mass,
+# joint damping).
+_MUJOCO_PARAMS = ("pole_mass", "cart_mass", "damping")
 ROBUST_PARAMS: dict[str, tuple[str, ...]] = {
     "frozenlake": ("success_rate",),
     "cartpole": ("gravity", "masscart", "masspole", "length", "force_mag", "tau"),
     "pendulum": ("g", "m", "l", "dt", "max_speed", "max_torque"),
+    "inverted_pendulum": _MUJOCO_PARAMS,
+    "inverted_double_pendulum": _MUJOCO_PARAMS,
 }
 
 
@@ -366,7 +386,17 @@ def _steps(lo: float, hi: float, n: int) -> tuple[float, ...]:
 # The defaults follow issue 13: FrozenLake's success_rate from gymnasium's default 1/3 to no
 # slip; CartPole over the "extreme" ranges of Packer et al. 2018 (length [0.05, 1.0], masspole
 # [0.01, 1.0], force_mag [1, 20]); Pendulum m and l over [0.5, 1.5], g over [5, 15]. Every list
-# holds the nominal value, so a 1-D curve passes through the training point.
+# holds the nominal value, so a 1-D curve passes through the training point. The MuJoCo tasks:
+# each multiplier over 0.25x..4x in 9 geometric steps (wider than RRLS's and RARL's 0.5x..2x
+# on both sides), and the 2-D grid pole mass x joint damping (the "mass x friction" heatmap:
+# the models have no contacts, so joint damping is the friction that acts).
+_GEOM = (0.25, 0.354, 0.5, 0.707, 1.0, 1.414, 2.0, 2.828, 4.0)
+_MUJOCO_SWEEP: dict[str, object] = {
+    "sweep": (("pole_mass", _GEOM), ("cart_mass", _GEOM), ("damping", _GEOM)),
+    "grid2d": ("pole_mass", "damping"),
+    "claim_eps": 0.0,
+    "episodes": 20,
+}
 ROBUST_DEFAULTS: dict[str, dict[str, object]] = {
     "frozenlake": {
         "sweep": (("success_rate", (1 / 3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0)),),
@@ -391,6 +421,8 @@ ROBUST_DEFAULTS: dict[str, dict[str, object]] = {
         "grid2d": ("m", "l"),
         "claim_eps": 0.0,
     },
+    "inverted_pendulum": _MUJOCO_SWEEP,
+    "inverted_double_pendulum": _MUJOCO_SWEEP,
 }
 
 

@@ -1,4 +1,5 @@
-"""The CartPole / Pendulum loop (thesis Algorithm 7, Table 2).
+"""The continuous-state loop (thesis Algorithm 7, Table 2): CartPole, Pendulum and the MuJoCo
+inverted pendulums.
 
 Each iteration i = 1..cfg.iterations:
   collect   samples_per_iter real transitions with the current stochastic policy (FIFO buffer);
@@ -100,10 +101,11 @@ def _collect(
     obs_l, act_l, nxt_l, rew_l = [], [], [], []
     obs, _ = env.reset(seed=seed)
     for _ in range(n):
-        o = torch.as_tensor(obs, device=device).unsqueeze(0)
+        # float32 like the nets: the MuJoCo envs observe float64 (CartPole/Pendulum float32)
+        o = torch.as_tensor(obs, dtype=torch.float32, device=device).unsqueeze(0)
         a, _ = ppo.act(o)
         a_env = to_env_action(env_name, a)
-        env_a = int(a.item()) if env_name == "cartpole" else a_env[0].cpu().numpy()
+        env_a = int(a.item()) if spec(env_name).discrete else a_env[0].cpu().numpy()
         nxt, r, term, trunc, _ = env.step(env_a)
         obs_l.append(obs)
         act_l.append(to_model_action(env_name, a, model_action)[0].cpu().numpy())

@@ -1,4 +1,7 @@
-"""CartPole-v1 and Pendulum-v1: specs, known termination, reset sampling, batched evaluation.
+"""The continuous-state envs: specs, known termination, reset sampling, batched evaluation.
+
+CartPole-v1 and Pendulum-v1 here; gymnasium's MuJoCo InvertedPendulum-v5 and
+InvertedDoublePendulum-v5 dispatch to `real.mujoco_envs` (same functions, same shapes).
 
 Everything here that the imagination loop uses is a batched torch function, so no step of an
 imagined rollout touches Python per sample. The true-env evaluation is batched too: gymnasium's
@@ -15,6 +18,8 @@ from dataclasses import dataclass
 import gymnasium as gym
 import numpy as np
 import torch
+
+from real import mujoco_envs as mj
 
 # gymnasium's CartPole constants (classic_control/cartpole.py).
 CP_GRAVITY, CP_MASSCART, CP_MASSPOLE, CP_LENGTH = 9.8, 1.0, 0.1, 0.5
@@ -68,11 +73,18 @@ class EnvSpec:
 SPECS: dict[str, EnvSpec] = {
     "cartpole": EnvSpec("cartpole", "CartPole-v1", 4, 1, 2, 500, 0.0, 1.0),
     "pendulum": EnvSpec("pendulum", "Pendulum-v1", 3, 1, None, 200, -PD_MAX_TORQUE, PD_MAX_TORQUE),
+    # gymnasium's MuJoCo tasks: 1000-step time limit, one actuator (the cart's motor).
+    "inverted_pendulum": EnvSpec(
+        "inverted_pendulum", "InvertedPendulum-v5", 4, 1, None, 1000, -3.0, 3.0
+    ),
+    "inverted_double_pendulum": EnvSpec(
+        "inverted_double_pendulum", "InvertedDoublePendulum-v5", 9, 1, None, 1000, -1.0, 1.0
+    ),
 }
 
 
 def spec(env: str) -> EnvSpec:
-    """The EnvSpec of "cartpole" or "pendulum"."""
+    """The EnvSpec of a continuous env (a key of SPECS)."""
     try:
         return SPECS[env]
     except KeyError:
@@ -87,12 +99,14 @@ def make_env(env: str) -> gym.Env:
 def to_env_action(env: str, raw: torch.Tensor) -> torch.Tensor:
     """Map the policy's raw sample to the action the env applies, as the models' input.
 
-    raw: (B,) long action index (CartPole) or (B, 1) float (Pendulum) -> (B, 1) float. Pendulum
-    clips the torque to [-2, 2] inside the env, so models see the clipped value.
+    raw: (B,) long action index (CartPole) or (B, 1) float (the others) -> (B, 1) float. A
+    continuous action is clipped to the env's range ([-2, 2] Pendulum's torque, [-3, 3] and
+    [-1, 1] the MuJoCo motors, which MuJoCo clamps to ctrlrange), so models see the clipped value.
     """
-    if env == "cartpole":
+    sp = spec(env)
+    if sp.discrete:
         return raw.to(torch.float32).reshape(-1, 1)
-    return raw.clamp(-PD_MAX_TORQUE, PD_MAX_TORQUE).reshape(-1, 1)
+    return raw.clamp(sp.action_low, sp.action_high).reshape(-1, 1)
 
 
 def to_model_action(env: str, raw: torch.Tensor, model_action: str = "clipped") -> torch.Tensor:
@@ -110,8 +124,10 @@ def termination(env: str, next_obs: torch.Tensor) -> torch.Tensor:
     """Known termination function, batched: next_obs (B, obs_dim) -> (B,) bool.
 
     CartPole: |x| > 2.4 or |theta| > 12 degrees (gymnasium's test). Pendulum: never (its
-    episodes end only at the 200-step time limit).
+    episodes end only at the 200-step time limit). MuJoCo tasks: `real.mujoco_envs.termination`.
     """
+    if mj.is_mujoco(env):
+        return mj.termination(env, next_obs)
     if env == "cartpole":
         return (next_obs[:, 0].abs() > CP_X_LIMIT) | (next_obs[:, 2].abs() > CP_THETA_LIMIT)
     return torch.zeros(next_obs.shape[0], dtype=torch.bool, device=next_obs.device)
@@ -123,8 +139,11 @@ def sample_reset(
     """n start observations from the env's own reset distribution -> (n, obs_dim) float32.
 
     CartPole: each state variable uniform in [-0.05, 0.05]. Pendulum: theta uniform in
-    [-pi, pi], theta_dot in [-1, 1], observed as (cos theta, sin theta, theta_dot).
+    [-pi, pi], theta_dot in [-1, 1], observed as (cos theta, sin theta, theta_dot). MuJoCo
+    tasks: `real.mujoco_envs.sample_reset`.
     """
+    if mj.is_mujoco(env):
+        return mj.sample_reset(env, n, generator).to(device)
     if env == "cartpole":
         s = (torch.rand(n, 4, generator=generator) * 2 - 1) * 0.05
     else:
@@ -223,13 +242,19 @@ ActFn = Callable[[torch.Tensor], torch.Tensor]
 
 
 def nominal_params(env: str) -> dict[str, float]:
-    """gymnasium's default physical parameters of "cartpole" or "pendulum", by attribute name."""
+    """gymnasium's default physical parameters of an env, by attribute name (CartPole,
+    Pendulum) or the MuJoCo tasks' multipliers of their XML values (all 1.0)."""
+    if mj.is_mujoco(env):
+        return dict(mj.NOMINAL)
     return dict(CP_NOMINAL if env == "cartpole" else PD_NOMINAL)
 
 
 def reset_states(env: str, n: int, rng: np.random.Generator) -> np.ndarray:
     """n start states from the env's reset distribution, float64: CartPole (n, 4) uniform in
-    [-0.05, 0.05]; Pendulum (n, 2) = (theta uniform in [-pi, pi], theta_dot in [-1, 1])."""
+    [-0.05, 0.05]; Pendulum (n, 2) = (theta uniform in [-pi, pi], theta_dot in [-1, 1]);
+    MuJoCo tasks (n, nq + nv) = (qpos, qvel) (`real.mujoco_envs.reset_states`)."""
+    if mj.is_mujoco(env):
+        return mj.reset_states(env, n, rng)
     if env == "cartpole":
         return rng.uniform(-0.05, 0.05, size=(n, 4))
     th = rng.uniform(-np.pi, np.pi, size=n)
@@ -248,10 +273,13 @@ def rollout_returns(
 
     init: (B, 4) CartPole states or (B, 2) Pendulum (theta, theta_dot), float64; params: the
     physical parameters per row (see `cartpole_step_np` / `pendulum_step_np`). CartPole: reward
-    1 per step up to and including the terminating one, at most 500 steps; Pendulum: 200 steps.
+    1 per step up to and including the terminating one, at most 500 steps; Pendulum: 200 steps;
+    MuJoCo tasks: (B, nq + nv) (qpos, qvel) and multipliers (`real.mujoco_envs`), 1000 steps.
     Returns (B,) float64.
     """
     sp = spec(env)
+    if mj.is_mujoco(env):
+        return mj.rollout_returns(env, act, init, sp.time_limit, params, device)
     n = init.shape[0]
     returns = np.zeros(n, dtype=np.float64)
     if env == "cartpole":
@@ -288,13 +316,14 @@ def evaluate(
 
     Returns the (episodes,) undiscounted returns. CartPole uses gymnasium's native vector env
     (one episode per sub-env; steps after a sub-env's first episode ends are ignored);
-    Pendulum uses `pendulum_step_np` with gymnasium's reset distribution for 200 steps.
+    Pendulum uses `pendulum_step_np` with gymnasium's reset distribution for 200 steps; the
+    MuJoCo tasks `real.mujoco_envs.MujocoBatch` from gymnasium's reset distribution.
     With `params` (gymnasium attribute -> (episodes,) array or scalar) both envs step the numpy
     dynamics (`rollout_returns`) with those physical parameters per episode.
     """
     sp = spec(env)
     returns = np.zeros(episodes, dtype=np.float64)
-    if params is not None:
+    if params is not None or mj.is_mujoco(env):
         init = reset_states(env, episodes, np.random.default_rng(seed))
         return rollout_returns(env, act, init, params, device)
     if env == "cartpole":
