@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from real.config import (
+    CONTINUOUS_ENVS,
     ROBUST_DEFAULTS,
     ConfigError,
     ContinuousConfig,
@@ -37,6 +38,8 @@ CONFIG_CLASSES: dict[str, type] = {
     "frozenlake": FrozenLakeConfig,
     "cartpole": ContinuousConfig,
     "pendulum": ContinuousConfig,
+    "inverted_pendulum": ContinuousConfig,
+    "inverted_double_pendulum": ContinuousConfig,
     "probe": ProbeConfig,
 }
 GRID_KEYS = ("env", "eps", "baselines", "seeds", "params", "sweep", "sweep_mode", "description")
@@ -380,7 +383,7 @@ class Experiments:
                 for seed in seed_list:
                     fields = dict(g.params, variant=variant, eps=0.0 if e is None else e)
                     fields.update(combo)
-                    if g.env in ("cartpole", "pendulum"):
+                    if g.env in CONTINUOUS_ENVS:
                         fields["env"] = g.env
                     names = {f.name for f in dataclasses.fields(cls)}
                     if device is not None and "device" in names:

@@ -23,6 +23,7 @@ from typing import Any
 
 import pandas as pd
 
+from real.config import CONTINUOUS_ENVS
 from realctl import schema, store
 from realctl.grid import Cell, Experiments, GridError
 from realctl.report import claims as claims_mod
@@ -33,7 +34,13 @@ from realctl.report import summary as summary_mod
 from realctl.report.output import save_figure
 from realctl.report.plots import curve_label
 from realctl.report.snapshot import build_fig3
-from realctl.report.tables import THESIS_GRIDS, GridData, gather, write_grids_table
+from realctl.report.tables import (
+    REPORT_GRIDS,
+    THESIS_GRIDS,
+    GridData,
+    gather,
+    write_grids_table,
+)
 
 FIG3_SAMPLES = 900  # thesis Fig. 3: after 900 samples
 FIG3_EPS = 0.0
@@ -73,7 +80,7 @@ def probe_seconds(cell: Cell) -> float:
             )
             run(short, sink, Rngs.from_seed(cell.seed))
             return STARTUP_SECONDS + (time.perf_counter() - t0) * n / k
-        if cell.env in ("cartpole", "pendulum"):
+        if cell.env in CONTINUOUS_ENVS:
             epochs = min(cfg.model_epochs, PROBE_EPOCHS)
             episodes = min(cfg.eval_episodes, PROBE_EVAL_EPISODES)
             short = dataclasses.replace(
@@ -296,7 +303,7 @@ def report_all(
     config: Path | None = None,
     settings: claims_mod.Settings | None = None,
     report_version: str | None = None,
-    grids: Sequence[str] = THESIS_GRIDS,
+    grids: Sequence[str] = REPORT_GRIDS,
 ) -> AllOutcome:
     """Every figure with runs in the store, summary, claims and REPORT.md under ``out``.
 
@@ -307,7 +314,8 @@ def report_all(
 
         report_version = code_version()
     settings = settings or claims_mod.Settings()
-    data, missing = gather(tracking_uri, profile, grids)
+    reads = {m for spec in figures.CURVE_FIGURES.values() for m in spec.metrics}
+    data, missing = gather(tracking_uri, profile, grids, metrics=sorted(reads))
     res = AllOutcome(out)
     for grid, why in missing.items():
         res.notes.append(f"{grid}: skipped ({why})")
@@ -322,7 +330,8 @@ def report_all(
     for name, spec in figures.CURVE_FIGURES.items():
         gd = data.get(spec.grid)
         if gd is None:
-            res.notes.append(f"{name}: skipped (no runs of {spec.grid}/{profile})")
+            if spec.grid in THESIS_GRIDS:  # an absent extension grid is no gap
+                res.notes.append(f"{name}: skipped (no runs of {spec.grid}/{profile})")
             continue
         try:
             fig = spec.build(  # type: ignore[operator]

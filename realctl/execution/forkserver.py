@@ -91,7 +91,9 @@ def preload(envs: Iterable[str]) -> None:
             snapshot_samples=(),
         )
         run_frozenlake(tiny, MemorySink(), Rngs.from_seed(0))
-    if envs & {"cartpole", "pendulum"}:
+    from real.config import CONTINUOUS_ENVS  # dataclasses only
+
+    if envs & set(CONTINUOUS_ENVS):
         import real.continuous  # noqa: F401
     torch_mod = sys.modules.get("torch")
     if torch_mod is not None and torch_mod.cuda.is_initialized():

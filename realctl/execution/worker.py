@@ -65,13 +65,19 @@ def build_config(env: str, fields: dict[str, Any]):
     return cls(**fixed)
 
 
+def _continuous_envs() -> tuple[str, ...]:
+    from real.config import CONTINUOUS_ENVS  # dataclasses only: no torch
+
+    return CONTINUOUS_ENVS
+
+
 def _preimport(env: str) -> None:
     """Import the cell's heavy modules up front (while the collector is off, see the doc)."""
     import mlflow.entities  # noqa: F401  (the sink's Metric / RunTag)
 
     if env == "frozenlake":
         import real.frozenlake  # noqa: F401  (numba, gymnasium, the categorical models)
-    elif env in ("cartpole", "pendulum"):
+    elif env in _continuous_envs():
         import real.continuous  # noqa: F401
 
 

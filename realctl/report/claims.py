@@ -5,6 +5,9 @@ Claims tested (`CLAIMS`):
   early on FrozenLake (eval/return, i.e. success rate).
 - ``cartpole-eps0``: REAL eps=0 beats the baseline on CartPole (the whole run: "consistently").
 - ``pendulum-eps0``: REAL eps=0 beats the baseline early on Pendulum.
+- ``inverted_pendulum-eps0``, ``inverted_double_pendulum-eps0`` (beyond the thesis, tested only
+  where the grid has runs): REAL eps=0 beats the baseline on gymnasium's MuJoCo task (the
+  whole run, as on CartPole).
 - ``frozenlake-cosine``: the models' cosine similarity to the true dynamics improves at the same
   pace for every instance, the baseline included (the thesis's conclusion says "including the
   vanilla Model-Based one").
@@ -97,6 +100,8 @@ class Claim:
     metric: str
     instance: Curve | None = None  # for "beats"; compared with BASELINE
     window: str = "early"  # "early" or "all"
+    # Not a thesis claim: left out of the table (no "not shown" row) when its grid has no runs.
+    optional: bool = False
 
 
 CLAIMS: tuple[Claim, ...] = (
@@ -129,6 +134,22 @@ CLAIMS: tuple[Claim, ...] = (
         RETURN,
         ("real", 0.0),
         "early",
+    ),
+    *(
+        Claim(
+            f"{grid}-eps0",
+            grid,
+            f"REAL ε=0 beats the model-based baseline on {title}-v5 (MuJoCo)",
+            "beats",
+            RETURN,
+            ("real", 0.0),
+            "all",
+            optional=True,
+        )
+        for grid, title in (
+            ("inverted_pendulum", "InvertedPendulum"),
+            ("inverted_double_pendulum", "InvertedDoublePendulum"),
+        )
     ),
     Claim(
         "frozenlake-cosine",
@@ -392,12 +413,15 @@ def evaluate(
     """Test every claim on ``frames`` (grid -> tidy frame of FINISHED runs).
 
     A grid absent from ``frames`` gives "not shown" with ``missing[grid]`` (or a default) as the
-    note, so the claims table always has one row per claim.
+    note, so the claims table always has one row per thesis claim; an optional claim (beyond
+    the thesis) of an absent grid gives no row.
     """
     settings = settings or Settings()
     out = []
     for claim in claims:
         df = frames.get(claim.grid)
+        if claim.optional and df is None:
+            continue
         if df is None or df.empty or not (df["metric"] == claim.metric).any():
             res = _base(claim, settings)
             res.note = (missing or {}).get(claim.grid) or f"no runs with {claim.metric}"

@@ -47,6 +47,7 @@ from realctl.report.plots import (
 PAPER_EPS = (0.0, 0.3, 0.6, 0.9)
 BASELINE: Curve = ("mean", None)
 RETURN = "eval/return"
+SAMPLES = "env/samples"  # real env samples after each iteration (the continuous loop logs it)
 COSINE = "model/cosine"
 DISAGREEMENT = "model/disagreement"
 PICKS_WORST = "adversary/picks_worst"
@@ -91,6 +92,10 @@ BOUNDS: dict[tuple[str, str], Bounds] = {
     ("frozenlake", COSINE): (0.0, 1.0),
     ("cartpole", RETURN): (0.0, 500.0),
     ("pendulum", RETURN): (None, 0.0),
+    # InvertedPendulum-v5: 1 a step alive, 1000 steps; InvertedDoublePendulum-v5: at most
+    # 10 - 0.64 a step (the alive bonus less the distance penalty of the upright tip at 1.2).
+    ("inverted_pendulum", RETURN): (0.0, 1000.0),
+    ("inverted_double_pendulum", RETURN): (None, 9360.0),
 }
 
 
@@ -101,6 +106,8 @@ FIGURE_ENV = {
     "cosine": "frozenlake",
     "fig4": "cartpole",
     "fig5": "pendulum",
+    "inverted_pendulum": "inverted_pendulum",
+    "inverted_double_pendulum": "inverted_double_pendulum",
 }
 
 
@@ -109,7 +116,13 @@ class WrongEnvError(ReportError):
 
 
 # How titles name an env (the runs' tag holds "frozenlake" or "FrozenLake-v1").
-ENV_TITLES = {"frozenlake": "FrozenLake", "cartpole": "CartPole", "pendulum": "Pendulum"}
+ENV_TITLES = {
+    "frozenlake": "FrozenLake",
+    "cartpole": "CartPole",
+    "pendulum": "Pendulum",
+    "inverted_pendulum": "InvertedPendulum",
+    "inverted_double_pendulum": "InvertedDoublePendulum",
+}
 
 
 def env_family(env: str) -> str:
@@ -250,6 +263,58 @@ def fig2(
         name="fig2",
         env="frozenlake",
     )
+
+
+def by_samples(df: pd.DataFrame, metric: str) -> pd.DataFrame:
+    """The rows of ``metric`` with ``step`` replaced by the run's real env samples at that step
+    (its `SAMPLES` point), so runs of any samples_per_iter share one x axis. Steps without a
+    `SAMPLES` point are dropped; raises `NoRunsError` if no run logged `SAMPLES`."""
+    samples = df.loc[df["metric"] == SAMPLES, ["run_id", "step", "value"]]
+    if samples.empty:
+        raise NoRunsError(f"no runs with metric {SAMPLES!r} (the x axis of real samples)")
+    rows = df[df["metric"] == metric].merge(
+        samples.rename(columns={"value": "_samples"}), on=["run_id", "step"]
+    )
+    rows["step"] = rows.pop("_samples").round().astype("int64")
+    return rows
+
+
+def continuous_returns(
+    df: pd.DataFrame,
+    *,
+    env: str,
+    band: str = "std",
+    expected_seeds: Sequence[int] | None = None,
+    eps_values: Sequence[float] = PAPER_EPS,
+    compare_eps: float = 0.0,
+) -> FigureResult:
+    """A continuous env's eval/return vs real env samples: (a) REAL at each eps, (b) REAL
+    ε=``compare_eps`` vs the baseline. ``df`` needs `RETURN` and `SAMPLES` rows; the figure
+    is named after the env (the MuJoCo tasks' curve figures)."""
+    check_env(env, env, _envs(df))
+    return _two_panel(
+        by_samples(df, RETURN),
+        RETURN,
+        eps_values=eps_values,
+        compare_eps=compare_eps,
+        band=band,
+        expected_seeds=expected_seeds,
+        xlabel="real env samples",
+        ylabel="average return",
+        suptitle=ENV_TITLES.get(env, env),
+        name=env,
+        env=env,
+    )
+
+
+def inverted_pendulum(df: pd.DataFrame, **kw) -> FigureResult:
+    """InvertedPendulum-v5 return vs real samples (`continuous_returns`)."""
+    return continuous_returns(df, env="inverted_pendulum", **kw)
+
+
+def inverted_double_pendulum(df: pd.DataFrame, **kw) -> FigureResult:
+    """InvertedDoublePendulum-v5 return vs real samples (`continuous_returns`)."""
+    return continuous_returns(df, env="inverted_double_pendulum", **kw)
 
 
 def fig4(
@@ -502,12 +567,18 @@ def adversary(
 
 
 class CurveFigure(NamedTuple):
-    """A curve figure of the thesis: its default grid, the metric it draws, and its builder."""
+    """A curve figure: its default grid, the metric it draws, its builder, its caption, and
+    the metrics it reads besides ``metric`` (`SAMPLES` for an x axis of real samples)."""
 
     grid: str
     metric: str
     build: object  # Callable[..., FigureResult]; `object` keeps the NamedTuple simple
     caption: str
+    reads: tuple[str, ...] = ()
+
+    @property
+    def metrics(self) -> tuple[str, ...]:
+        return (self.metric, *self.reads)
 
 
 # The curve figures `realctl report all` draws, in the report's order (fig3 is a snapshot).
@@ -538,6 +609,21 @@ CURVE_FIGURES: dict[str, CurveFigure] = {
         fig5,
         "Pendulum average return vs iteration: (a) REAL ε∈{0,0.3,0.6,0.9}; (b) ε=0 vs baseline.",
     ),
+    # Beyond the thesis: gymnasium's MuJoCo tasks on the same loop (docs/REPRODUCTION.md).
+    **{
+        env: CurveFigure(
+            env,
+            RETURN,
+            build,
+            f"{ENV_TITLES[env]}-v5 (MuJoCo) average return vs real env samples: (a) REAL "
+            "ε∈{0,0.3,0.6,0.9}; (b) ε=0 vs baseline. Not in the thesis.",
+            (SAMPLES,),
+        )
+        for env, build in (
+            ("inverted_pendulum", inverted_pendulum),
+            ("inverted_double_pendulum", inverted_double_pendulum),
+        )
+    },
 }
 FIG3_CAPTION = (
     "FrozenLake snapshot: each member's and the true p(s'|s=7, a=Down), and the adversary's "

@@ -22,6 +22,11 @@ from realctl.report.output import write_table
 from realctl.version import code_version
 
 THESIS_GRIDS = ("frozenlake", "cartpole", "pendulum")
+# Beyond the thesis: grids a report draws, tests and summarises where the store has their runs,
+# and leaves out silently where it has none (`realctl reproduce` runs only THESIS_GRIDS unless
+# --grids names them: their paper scale is days on 2 cores, docs/REPRODUCTION.md).
+EXTENSION_GRIDS = ("inverted_pendulum", "inverted_double_pendulum")
+REPORT_GRIDS = THESIS_GRIDS + EXTENSION_GRIDS
 
 
 @dataclass
@@ -46,6 +51,8 @@ def gather(
     data, missing = {}, {}
     for grid in grids:
         records = col.run_records(tracking_uri, grid, profile)
+        if records.empty and grid in EXTENSION_GRIDS:
+            continue  # not part of the thesis: absent is not a gap
         if records.empty:
             missing[grid] = (
                 f"no FINISHED runs in experiment {schema.experiment_name(grid, profile)!r}"
@@ -120,7 +127,7 @@ def write_summary(
 
     Raises `collect.NoRunsError` (nothing written) if no grid has a return point.
     """
-    data, missing = gather(tracking_uri, profile, metrics=(figures.RETURN,))
+    data, missing = gather(tracking_uri, profile, REPORT_GRIDS, metrics=(figures.RETURN,))
     table = summary_mod.summarize({g: d.frame for g, d in data.items()}, band)
     if table.empty:
         raise col.NoRunsError(
@@ -156,7 +163,7 @@ def write_claims(
     report_version: str | None = None,
 ) -> ClaimsOutput:
     """`claims.evaluate` on every thesis grid's runs, written to ``<out>/claims.csv``."""
-    data, missing = gather(tracking_uri, profile)
+    data, missing = gather(tracking_uri, profile, REPORT_GRIDS)
     results = claims_mod.evaluate({g: d.frame for g, d in data.items()}, settings, missing=missing)
     warnings = [f"{d.grid}: {d.version_warning}" for d in data.values() if d.version_warning]
     out.mkdir(parents=True, exist_ok=True)

@@ -153,15 +153,31 @@ def test_same_pace_holds_when_equal_and_is_contradicted_by_a_clear_gap():
 def test_evaluate_has_one_row_per_claim_and_notes_missing_grids():
     df = frame({("real", e): rising for e in (0.0, 0.3, 0.6)} | {("mean", None): rising})
     results = cl.evaluate({"frozenlake": df}, FAST, missing={"cartpole": "no runs here"})
-    assert [r.id for r in results] == [c.id for c in cl.CLAIMS]
+    thesis = [c for c in cl.CLAIMS if not c.optional]
+    assert [r.id for r in results] == [c.id for c in thesis]  # optional claims: no runs, no row
     by_id = {r.id: r for r in results}
     assert by_id["cartpole-eps0"].verdict == cl.NOT_SHOWN
     assert by_id["cartpole-eps0"].note == "no runs here"
     assert "model/cosine" in by_id["frozenlake-cosine"].note  # the frame has no cosine
     table = cl.to_frame(results)
-    assert list(table.columns) == list(cl.RESULT_COLUMNS) and len(table) == len(cl.CLAIMS)
+    assert list(table.columns) == list(cl.RESULT_COLUMNS) and len(table) == len(thesis)
     md = cl.markdown_table(results)
-    assert md.count("\n") == len(cl.CLAIMS) + 1
+    assert md.count("\n") == len(thesis) + 1
+
+
+def test_an_optional_claim_is_tested_where_its_grid_has_runs():
+    """The MuJoCo tasks' claims: no row without the grid, a verdict with it."""
+    assert {c.id for c in cl.CLAIMS if c.optional} == {
+        "inverted_pendulum-eps0",
+        "inverted_double_pendulum-eps0",
+    }
+    df = frame({("real", 0.0): lambda s, t: rising(s, t) + 0.5, ("mean", None): rising})
+    results = cl.evaluate({"inverted_pendulum": df}, FAST)
+    ids = [r.id for r in results]
+    assert "inverted_pendulum-eps0" in ids and "inverted_double_pendulum-eps0" not in ids
+    res = next(r for r in results if r.id == "inverted_pendulum-eps0")
+    assert res.window == "all" and res.k == 40  # the whole run: every one of the 40 points
+    assert res.verdict == cl.HOLDS and res.effect == pytest.approx(0.5, abs=0.05)
 
 
 def test_cli_claims_on_the_fake_store(tmp_path_factory, tmp_path):
@@ -185,7 +201,7 @@ def test_cli_claims_on_the_fake_store(tmp_path_factory, tmp_path):
     assert "How: AUC = mean of the curve" in res.output and "B=1000" in res.output
     assert "default_rng(0)" in res.output
     got = pd.read_csv(tmp_path / "claims.csv")
-    assert len(got) == len(cl.CLAIMS)
+    assert len(got) == len([c for c in cl.CLAIMS if not c.optional])  # no MuJoCo runs here
     cart = got[got["id"] == "cartpole-eps0"].iloc[0]
     # fake_store: eps=0 level 1.0 vs baseline 0.5, value = 200 * level * step/10 + seed spread
     # (the same per seed), so the AUC difference over steps 0..9 is 200 * 0.5 * 0.45 = 45.
