@@ -180,11 +180,17 @@ class MujocoBatch:
     """B episodes of one task stepped together, row r on the model of its own parameters.
 
     `params`: physical multiplier -> (B,) array or scalar (`PARAMS`; absent ones nominal).
-    Rows with the same setting share one `MjModel`; every row has its own `MjData`.
+    Rows with the same setting share one `MjModel`; every row has its own `MjData`, new or
+    the first B of `data` (reused: an `MjData` fits any model of the same structure, and
+    making one costs ~1 ms, more than a 1000-step episode of a fallen pole; `reset` clears it).
     """
 
     def __init__(
-        self, env: str, n: int, params: Mapping[str, np.ndarray | float] | None = None
+        self,
+        env: str,
+        n: int,
+        params: Mapping[str, np.ndarray | float] | None = None,
+        data: list[mujoco.MjData] | None = None,
     ) -> None:
         self.env, self.n, self.task = env, n, TASKS[env]
         cols = {k: np.broadcast_to(np.asarray(v, dtype=np.float64), (n,)) for k, v in
@@ -199,32 +205,48 @@ class MujocoBatch:
             if setting not in models:
                 models[setting] = model_for(env, dict(setting))
             self.models.append(models[setting])
-        self.data = [mujoco.MjData(m) for m in self.models]
-        self.nq = self.models[0].nq
+        self.data = data[:n] if data is not None else [mujoco.MjData(m) for m in self.models]
+        if len(self.data) < n:
+            raise ValueError(f"{len(self.data)} MjData for {n} rows")
+        m = self.models[0]
+        self.nq = m.nq
+        # Each row's state as gymnasium reads it after a step, copied out row by row as the
+        # row is stepped (a fallen row is not stepped, so not read again).
+        self.qpos = np.zeros((n, m.nq))
+        self.qvel = np.zeros((n, m.nv))
+        self.frc = np.zeros(n)  # qfrc_constraint[0], the slider's constraint force
+        self.tip = np.zeros((n, 3))  # site_xpos[0] (InvertedDoublePendulum's tip)
+
+    def _read(self, r: int) -> None:
+        d = self.data[r]
+        self.qpos[r] = d.qpos
+        self.qvel[r] = d.qvel
+        if self.env == "inverted_double_pendulum":
+            self.frc[r] = d.qfrc_constraint[0]
+            self.tip[r] = d.site_xpos[0]
 
     def reset(self, states: np.ndarray) -> np.ndarray:
         """Set every row's (qpos, qvel) (B, nq + nv) as gymnasium's `set_state` does (then
         mj_forward) -> observations (B, obs_dim) float64."""
-        for m, d, s in zip(self.models, self.data, states, strict=True):
+        for r, (m, d, s) in enumerate(zip(self.models, self.data, states, strict=True)):
             mujoco.mj_resetData(m, d)
             d.qpos[:] = s[: self.nq]
             d.qvel[:] = s[self.nq :]
             mujoco.mj_forward(m, d)
+            self._read(r)
         return self._obs()
 
     def _obs(self) -> np.ndarray:
-        qpos = np.stack([d.qpos for d in self.data])
-        qvel = np.stack([d.qvel for d in self.data])
+        qpos, qvel = self.qpos, self.qvel
         if self.env == "inverted_pendulum":
             return np.concatenate([qpos, qvel], axis=1)
-        frc = np.array([d.qfrc_constraint[0] for d in self.data])[:, None]
         return np.concatenate(
             [
                 qpos[:, :1],
                 np.sin(qpos[:, 1:]),
                 np.cos(qpos[:, 1:]),
                 np.clip(qvel, -IDP_CLIP, IDP_CLIP),
-                np.clip(frc, -IDP_CLIP, IDP_CLIP),
+                np.clip(self.frc, -IDP_CLIP, IDP_CLIP)[:, None],
             ],
             axis=1,
         )
@@ -242,20 +264,29 @@ class MujocoBatch:
             d = self.data[r]
             d.ctrl[0] = a[r]
             mujoco.mj_step(self.models[r], d, nstep=skip)
+            self._read(r)
         obs = self._obs()
         if self.env == "inverted_pendulum":
             term = ~np.isfinite(obs).all(axis=1) | (np.abs(obs[:, 1]) > IP_ANGLE_LIMIT)
             return obs, (~term).astype(np.float64), term
-        tip = np.stack([d.site_xpos[0] for d in self.data])
-        x, y = tip[:, 0], tip[:, 2]
+        x, y = self.tip[:, 0], self.tip[:, 2]
         term = y <= IDP_TIP_LIMIT
-        qvel = np.stack([d.qvel for d in self.data])
         dist = 0.01 * x**2 + (y - 2) ** 2
-        vel = 1e-3 * qvel[:, 1] ** 2 + 5e-3 * qvel[:, 2] ** 2
+        vel = 1e-3 * self.qvel[:, 1] ** 2 + 5e-3 * self.qvel[:, 2] ** 2
         return obs, IDP_HEALTHY_REWARD * (~term) - dist - vel, term
 
 
 ActFn = Callable[[torch.Tensor], torch.Tensor]
+_POOL: dict[str, list[mujoco.MjData]] = {}
+
+
+def _pooled(env: str, n: int) -> list[mujoco.MjData]:
+    """n MjData of the env's structure from this process's pool (grown as needed), for one
+    `rollout_returns` call at a time (it resets them before use)."""
+    pool = _POOL.setdefault(env, [])
+    while len(pool) < n:
+        pool.append(mujoco.MjData(base_model(env)))
+    return pool[:n]
 
 
 @torch.no_grad()
@@ -271,7 +302,7 @@ def rollout_returns(
     per row (`MujocoBatch`); reward summed up to and including the terminating step, at most
     `time_limit` steps. The policy sees float32 observations, as from gymnasium. -> (B,)."""
     n = init.shape[0]
-    batch = MujocoBatch(env, n, params)
+    batch = MujocoBatch(env, n, params, _pooled(env, n))
     obs = batch.reset(init)
     returns = np.zeros(n, dtype=np.float64)
     alive = np.ones(n, dtype=bool)

@@ -12,9 +12,10 @@ transition after seeing (s, a) and may pick differently at every step to go, so 
 takes min over members inside the action sum (robust policy evaluation) or max over actions of
 that min (robust value iteration, the robust-optimal value as a reference).
 
-CartPole / Pendulum are sampled: every sweep point runs `episodes` episodes of the stored
-stochastic policy in one batch over points x episodes, on the numpy dynamics of
-`real.continuous_envs` with per-row physical parameters. Start states and action noise are
+CartPole / Pendulum / the MuJoCo tasks are sampled: every sweep point runs `episodes` episodes
+of the stored stochastic policy in one batch over points x episodes, on the numpy dynamics of
+`real.continuous_envs` (the MuJoCo tasks: `real.mujoco_envs.MujocoBatch`, one edited model per
+point) with per-row physical parameters. Start states and action noise are
 shared by episode index across points and policies (common random numbers), so differences
 between points or policies are not reset-state noise.
 """
@@ -32,6 +33,7 @@ import torch
 from real.config import ContinuousConfig, FrozenLakeConfig, RobustnessConfig
 from real.continuous_envs import nominal_params, reset_states, rollout_returns, spec
 from real.envs import frozenlake_facts, frozenlake_true_probs
+from real.mujoco_envs import is_mujoco
 from real.planners.ppo import Policy
 
 # ------------------------------------------------------------------- exact (FrozenLake)
@@ -292,13 +294,16 @@ def point_returns(
 
 
 def continuous_robustness(
-    policy: Policy, env: str, rcfg: RobustnessConfig, chunk: int = 20_000
+    policy: Policy, env: str, rcfg: RobustnessConfig, chunk: int | None = None
 ) -> SweepResult:
     """Sampled returns of `policy` at every point of the sweep (`rcfg.episodes` a point).
 
-    The points go in batches of about `chunk` rows (memory); the action noise generator is
+    The points go in batches of about `chunk` rows (memory; default 20,000, and 4,000 on the
+    MuJoCo tasks, whose rows each hold a MuJoCo state); the action noise generator is
     seeded from rcfg.seed and restarted per batch, so results do not depend on the chunking.
     """
+    if chunk is None:
+        chunk = 4_000 if is_mujoco(env) else 20_000
     pts = sweep_points(rcfg, nominal_params(env))
     per = max(1, chunk // rcfg.episodes)
     out = []

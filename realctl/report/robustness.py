@@ -83,7 +83,13 @@ class Results:
 
 
 BASELINE: Curve = ("mean", None)
-ENV_TITLES = {"frozenlake": "FrozenLake", "cartpole": "CartPole", "pendulum": "Pendulum"}
+ENV_TITLES = {
+    "frozenlake": "FrozenLake",
+    "cartpole": "CartPole",
+    "pendulum": "Pendulum",
+    "inverted_pendulum": "InvertedPendulum",
+    "inverted_double_pendulum": "InvertedDoublePendulum",
+}
 STAT_LABELS = {
     "nominal": "nominal",
     "mean": "mean over sweep",
@@ -411,7 +417,9 @@ def markdown_section(reports: Sequence) -> str:
         "Each FINISHED cell's final policy evaluated under shifted physics (`realctl "
         "robustness`): FrozenLake exactly (success within 100 steps by policy evaluation on "
         "the true table of each `success_rate`), CartPole/Pendulum by sampled episodes on the "
-        "numpy dynamics with gymnasium's attributes changed. Statistics per seed over the "
+        "numpy dynamics with gymnasium's attributes changed, the MuJoCo tasks by sampled "
+        "episodes on MuJoCo with the XML model's masses and joint damping scaled (multipliers, "
+        "nominal 1). Statistics per seed over the "
         "sweep's distinct settings, then mean ± std over seeds."
     )
     L.append("")
