@@ -183,3 +183,52 @@ def test_actions_are_clipped_to_the_motor_range(env):
     out = ce.to_env_action(env, raw)
     assert out.shape == (3, 1)
     assert out[:, 0].tolist() == [sp.action_low, 0.5, sp.action_high]
+
+
+@pytest.mark.parametrize("env", TASKS)
+def test_a_tiny_cell_learns_from_the_envs_rewards_and_repeats_per_seed(env):
+    """One REAL iteration on each task: the buffer's rewards are the env's (InvertedPendulum
+    1 alive, 0 on the falling step), the metrics finite, and the same seed the same numbers."""
+    from real.config import ContinuousConfig
+    from real.continuous import run_continuous
+    from real.rng import Rngs
+    from real.sink import MemorySink
+
+    cfg = ContinuousConfig(
+        env=env,
+        iterations=1,
+        samples_per_iter=100,
+        model_epochs=1,
+        imagined_steps=200,
+        rollout_len=20,
+        eval_episodes=2,
+        buffer_size=100,
+    )
+    runs = []
+    for _ in range(2):
+        sink = MemorySink()
+        outcome = run_continuous(cfg, sink, Rngs.from_seed(3))
+        assert outcome.diverged_at is None
+        runs.append({k: v for k, v in sink.metrics.items() if not k.startswith("time/")})
+    assert runs[0] == runs[1]
+    assert runs[0]["env/samples"] == [(1, 100.0)]
+    assert "adversary/choice_0" in runs[0]
+    ret = runs[0]["eval/return"][0][1]
+    assert (0 <= ret <= 1000) if env == "inverted_pendulum" else ret <= 9360
+
+
+def test_collected_rewards_are_the_envs():
+    """`_collect` on InvertedPendulum: reward 1 while the pole is up, 0 on the step it falls."""
+    from real.config import ContinuousConfig
+    from real.continuous import _collect, build_agent
+
+    cfg = ContinuousConfig(env="inverted_pendulum")
+    _, _, ppo, _ = build_agent(cfg, torch.Generator().manual_seed(0))
+    env = ce.make_env("inverted_pendulum")
+    obs, act, nxt, rew = _collect(env, ppo, "inverted_pendulum", 300, 0, torch.device("cpu"))
+    env.close()
+    assert obs.dtype == torch.float32 and obs.shape == (300, 4) and act.shape == (300, 1)
+    fell = ce.termination("inverted_pendulum", nxt)
+    assert fell.any()
+    assert torch.equal(rew, (~fell).to(torch.float32))
+    assert act.abs().max() <= 3.0  # clipped to the motor's range

@@ -515,3 +515,41 @@ def test_adversary_figure_titles_the_env_and_labels_its_axes_in_words():
     assert fig.get_suptitle().startswith("FrozenLake: what the adversary does")
     labels = [ax.get_ylabel() for ax in fig.axes]
     assert labels and not [lb for lb in labels if "picks_worst" in lb or "/" in lb], labels
+
+
+def _with_samples(df: pd.DataFrame, per_iter: dict[str, int]) -> pd.DataFrame:
+    """`df` plus an env/samples row per (run, step): step * per_iter[run_id]."""
+    rows = df.drop_duplicates(["run_id", "step"]).copy()
+    rows["metric"] = figures.SAMPLES
+    rows["value"] = [per_iter[r] * s for r, s in zip(rows["run_id"], rows["step"], strict=True)]
+    return pd.concat([df, rows], ignore_index=True)
+
+
+@pytest.mark.parametrize("env", ["inverted_pendulum", "inverted_double_pendulum"])
+def test_a_mujoco_task_is_drawn_against_real_samples_with_clipped_bands(env):
+    """continuous_returns: x = the run's env/samples at each iteration (runs of two batch sizes
+    land on their own sample counts), the band clipped to the task's return range."""
+    if env == "inverted_pendulum":
+        values = {0: [10.0, 1000.0], 1: [990.0, 1000.0]}
+    else:
+        values = {0: [100.0, 9360.0], 1: [9300.0, 9360.0]}
+    df = _tidy(env, figures.RETURN, values, steps=(1, 2))
+    df = _with_samples(df, {"real0": 1000, "real1": 1000, "mean0": 500, "mean1": 500})
+    res = figures.CURVE_FIGURES[env].build(df, eps_values=(0.0,), compare_eps=0.0)
+    real = res.data[(res.data["panel"] == "b") & (res.data["variant"] == "real")]
+    base = res.data[(res.data["panel"] == "b") & (res.data["variant"] == "mean")]
+    assert real["step"].tolist() == [1000, 2000] and base["step"].tolist() == [500, 1000]
+    want = [np.mean([v[i] for v in values.values()]) for i in (0, 1)]
+    np.testing.assert_allclose(real["mean"], want)
+    high = figures.BOUNDS[(env, figures.RETURN)][1]
+    assert (res.data["hi"] <= high).all() and res.data["hi"].max() == high
+    assert figures.CURVE_FIGURES[env].metrics == (figures.RETURN, figures.SAMPLES)
+
+
+def test_a_mujoco_figure_refuses_other_runs_and_needs_samples():
+    df = _tidy("cartpole", figures.RETURN, {0: [1.0, 2.0]}, steps=(1, 2))
+    with pytest.raises(figures.WrongEnvError, match="inverted_pendulum draws"):
+        figures.inverted_pendulum(df)
+    own = _tidy("inverted_pendulum", figures.RETURN, {0: [1.0, 2.0]}, steps=(1, 2))
+    with pytest.raises(col.NoRunsError, match="env/samples"):
+        figures.inverted_pendulum(own)
