@@ -512,9 +512,8 @@ def machine_fields(tags: dict[str, str], params: dict[str, str]) -> dict[str, st
     ``precision`` param, which then held fp32 or bf16, absent = fp32; "" for FrozenLake),
     ``numerics`` (FrozenLake "portable" or "native (...)"; "" before the tag) and ``cpu`` (the
     CPU kind, e.g. "AVX2", "AVX512+AMX"; "" before the tag)."""
-    continuous = params.get("env", "").lower() in CONTINUOUS_ENVS or params.get(
-        "env", ""
-    ).lower().startswith(("cartpole", "pendulum"))
+    env = params.get("env", "").lower()
+    continuous = env in CONTINUOUS_ENVS or env.startswith(("cartpole", "pendulum"))
     precision = tags.get(schema.TAG_PRECISION) or (
         params.get("precision", "fp32") if continuous else ""
     )
