@@ -232,3 +232,47 @@ def test_collected_rewards_are_the_envs():
     assert fell.any()
     assert torch.equal(rew, (~fell).to(torch.float32))
     assert act.abs().max() <= 3.0  # clipped to the motor's range
+
+
+def test_the_configs_know_the_tasks_and_name_a_bad_key():
+    from real.config import (
+        ConfigError,
+        ContinuousConfig,
+        RobustnessConfig,
+        config_class,
+        default_robustness,
+    )
+
+    for env in TASKS:
+        assert config_class(env) is ContinuousConfig
+        rcfg = default_robustness(env)
+        assert [n for n, _ in rcfg.sweep] == ["pole_mass", "cart_mass", "damping"]
+        assert all(1.0 in v and min(v) <= 0.5 and max(v) >= 2.0 for _, v in rcfg.sweep)
+    with pytest.raises(ConfigError) as err:
+        RobustnessConfig(env="inverted_pendulum", sweep=(("friction", (1.0, 2.0)),))
+    assert err.value.field == "sweep.friction" and "pole_mass" in str(err.value)
+    with pytest.raises(ConfigError) as err:
+        ContinuousConfig(env="inverted_pendulum", model_action="raw")
+    assert err.value.field == "model_action"
+    with pytest.raises(ConfigError) as err:
+        ContinuousConfig(env="hopper")
+    assert err.value.field == "env" and "inverted_double_pendulum" in str(err.value)
+
+
+def test_sweep_results_do_not_depend_on_the_chunking():
+    """continuous_robustness on a MuJoCo task: batches of 4,000 rows by default, of one point
+    here; the shared-noise generator restarts per batch, so the returns are the same."""
+    from real.config import ContinuousConfig, RobustnessConfig
+    from real.continuous import build_agent
+    from real.robustness import continuous_robustness
+
+    env = "inverted_double_pendulum"
+    _, _, ppo, _ = build_agent(ContinuousConfig(env=env), torch.Generator().manual_seed(1))
+    rcfg = RobustnessConfig(
+        env=env, sweep=(("pole_mass", (0.5, 2.0)), ("damping", (0.5, 2.0))), episodes=3
+    )
+    whole = continuous_robustness(ppo.policy, env, rcfg)
+    split = continuous_robustness(ppo.policy, env, rcfg, chunk=3)
+    assert len(whole.points) == 5
+    np.testing.assert_array_equal(whole.mean, split.mean)
+    assert not np.all(whole.mean == whole.mean[0])  # the physics differ between points
