@@ -462,7 +462,7 @@ def write_aggregate(
     from realctl.report import tables
 
     data, missing = tables.gather(
-        tracking_uri, profile, grids=grids or tables.THESIS_GRIDS, metrics=(RETURN,)
+        tracking_uri, profile, grids=grids or tables.REPORT_GRIDS, metrics=(RETURN,)
     )
     result = aggregate({g: d.frame for g, d in data.items()}, settings)
     if result.figure is None:

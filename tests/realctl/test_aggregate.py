@@ -47,6 +47,8 @@ def _random_returns(env, n: int, seed: int) -> np.ndarray:
         ("frozenlake", lambda: make_frozenlake(FrozenLakeConfig()), 6000),
         ("cartpole", lambda: make_env("cartpole"), 1500),
         ("pendulum", lambda: make_env("pendulum"), 150),
+        ("invertedpendulum", lambda: make_env("inverted_pendulum"), 1500),
+        ("inverteddoublependulum", lambda: make_env("inverted_double_pendulum"), 600),
     ],
 )
 def test_the_random_policy_constants_match_a_fresh_measurement(env_id, make, episodes):
