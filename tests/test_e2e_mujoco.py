@@ -73,6 +73,11 @@ def test_report_all_draws_each_task_against_real_samples_with_its_claim(mj_store
     assert "InvertedDoublePendulum-v5 (MuJoCo)" in report
     assert "fig4: skipped" in report  # the thesis's grids were not run: noted
     assert "### InvertedPendulum (`inverted_pendulum`)" in report  # the robustness section
+    # The aggregate over the two tasks that ran, each run scored against its task's range.
+    assert "## Aggregate over tasks" in report
+    scores = pd.read_csv(out / "aggregate_scores.csv")
+    assert set(scores["grid"]) == set(GRIDS)
+    assert ((scores["score"] > -0.01) & (scores["score"] <= 1.0)).all()
 
 
 @pytest.mark.parametrize("grid", GRIDS)
