@@ -211,8 +211,7 @@ def estimates(m: Matrices, settings: Settings = Settings()) -> pd.DataFrame:
                         stat,
                         lab,
                         point[lab][k],
-                        ci[lab][0, k],
-                        ci[lab][1, k],
+                        *ci[lab][:, k],
                         len(m.tasks),
                         len(m.seeds[lab]),
                         tasks,
@@ -404,24 +403,21 @@ def save(
     """Write an `aggregate` result: ``aggregate.<fmt>`` and ``aggregate.csv`` (the figure's
     numbers), ``aggregate_scores.csv``, with sidecars naming the runs of the tasks it used.
     ``data``: `tables.gather`'s {grid: GridData}; ``band`` is unused (no band over seeds)."""
-    from realctl.report import provenance, tables
-    from realctl.report.output import save_figure
+    from realctl.report import tables
+    from realctl.report.output import grids_provenance, save_figure
 
     del band
     used = {g: data[g] for g in result.matrices.tasks}
-    records = tables.records_of(used)
-    prov = provenance.build(
+    prov = grids_provenance(
         "aggregate",
-        grid=",".join(used),
+        grids=list(used),
+        records=tables.records_of(used),
+        run_ids={r for d in used.values() for rs in d.runs_by_curve.values() for r in rs},
         profile=profile,
         band=None,
         tracking_uri=tracking_uri,
         report_version=report_version,
-        records=records,
-        runs_by_curve={},
     )
-    prov.run_ids = sorted({r for d in used.values() for rs in d.runs_by_curve.values() for r in rs})
-    prov.machines = provenance.machine_counts(records, prov.run_ids)
     paths = save_figure(result.figure, out, "aggregate", prov, formats)
     paths += tables.write_grids_table(
         out / "aggregate_scores.csv",

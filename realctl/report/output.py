@@ -100,6 +100,33 @@ def write_audited_figure(
     return write_figure(result, out, name, fmt, prov, (version_warning,))
 
 
+def grids_provenance(
+    name: str,
+    *,
+    grids: Sequence[str],
+    records: pd.DataFrame,
+    run_ids: Iterable[str],
+    profile: str,
+    band: str | None,
+    tracking_uri: str,
+    report_version: str,
+) -> provenance.Provenance:
+    """The provenance of an output spanning ``grids``, naming exactly ``run_ids``."""
+    prov = provenance.build(
+        name,
+        grid=",".join(grids) or "-",
+        profile=profile,
+        band=band,
+        tracking_uri=tracking_uri,
+        report_version=report_version,
+        records=records,
+        runs_by_curve={},
+    )
+    prov.run_ids = sorted(set(run_ids))
+    prov.machines = provenance.machine_counts(records, prov.run_ids)
+    return prov
+
+
 def write_table(
     path: Path,
     table: pd.DataFrame,
@@ -115,18 +142,16 @@ def write_table(
 ) -> list[Path]:
     """A table spanning ``grids`` as ``path`` (CSV) and its sidecar naming ``run_ids``."""
     table.to_csv(path, index=False)
-    prov = provenance.build(
+    prov = grids_provenance(
         name,
-        grid=",".join(grids) or "-",
+        grids=grids,
+        records=records,
+        run_ids=run_ids,
         profile=profile,
         band=band,
         tracking_uri=tracking_uri,
         report_version=report_version,
-        records=records,
-        runs_by_curve={},
     )
-    prov.run_ids = sorted(set(run_ids))
-    prov.machines = provenance.machine_counts(records, prov.run_ids)
     side = provenance.sidecar_path(path)
     side.write_text(prov.to_json() + "\n")
     return [path, side]

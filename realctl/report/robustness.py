@@ -31,7 +31,7 @@ from matplotlib.patches import Rectangle
 from real.config import RobustnessConfig
 from realctl.report import claims as claims_mod
 from realctl.report.collect import Curve, curves_in, select_curve
-from realctl.report.figures import FigureResult
+from realctl.report.figures import ENV_TITLES, FigureResult
 from realctl.report.plots import aggregate, curve_color, curve_label, label_ax, style_ax
 
 # The statistics `real.robustness.sweep_stats` gives every run (stored by `realctl.robustness`),
@@ -83,13 +83,6 @@ class Results:
 
 
 BASELINE: Curve = ("mean", None)
-ENV_TITLES = {
-    "frozenlake": "FrozenLake",
-    "cartpole": "CartPole",
-    "pendulum": "Pendulum",
-    "inverted_pendulum": "InvertedPendulum",
-    "inverted_double_pendulum": "InvertedDoublePendulum",
-}
 STAT_LABELS = {
     "nominal": "nominal",
     "mean": "mean over sweep",
