@@ -123,6 +123,8 @@ def grids_provenance(
         runs_by_curve={},
     )
     prov.run_ids = sorted(set(run_ids))
+    versions = records.loc[records["run_id"].isin(prov.run_ids), "code_version"]
+    prov.code_versions = sorted(set(versions.replace("", "<untagged>")))
     prov.machines = provenance.machine_counts(records, prov.run_ids)
     return prov
 

@@ -3,6 +3,7 @@ tasks and seeds, rliable's statistics on cases with a known answer, and the comm
 
 from __future__ import annotations
 
+import json
 import math
 
 import numpy as np
@@ -152,6 +153,8 @@ def test_the_command_aggregates_the_three_tasks_of_a_store(store, tmp_path):
     assert iqm[iqm.label == "Model-based baseline"].n_runs.iloc[0] == "1"
     assert (est.statistic == "P(improve)").sum() == 1
     assert (est.statistic == "profile").any() and (tmp_path / "aggregate.png").exists()
+    side = json.loads((tmp_path / "aggregate_scores.provenance.json").read_text())
+    assert side["code_versions"] == ["test"] and len(side["run_ids"]) == len(scores)
     assert "IQM" in res.output
 
 
