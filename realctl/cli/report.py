@@ -518,8 +518,10 @@ def convergence(
     """Score a grid's runs by the pre-registered convergence test (docs/REPRODUCTION.md).
 
     Per run: diverged, best and last window, collapsed, first iteration reaching --reach; then
-    the verdict. The defaults are the Pendulum rule; the CartPole check is --reach 475 --max-drop
-    50 --max-collapsed 0 --max-unreached 0. Writes <out>/convergence-<grid>.csv.
+    the verdict; then per curve (the mean over seeds, as the figures draw it) whether it settled.
+    The defaults are the Pendulum rule; the CartPole check is --reach 475 --max-drop 50
+    --max-collapsed 0 --max-unreached 0. Writes <out>/convergence-<grid>.csv and
+    convergence-<grid>-curves.csv.
     """
     from realctl.grid import GridError, load
     from realctl.report import convergence as conv
@@ -557,6 +559,12 @@ def convergence(
         raise fail(error_line(exc, uri, (grid,), profile)) from None
     typer.echo(conv.markdown_table(res.table))
     typer.echo(f"{grid}/{profile}: {res.verdict.line()}")
+    typer.echo(conv.curves_markdown(res.curves))
+    settled = int(res.curves["settled"].sum())
+    typer.echo(
+        f"curves settled (last window >= {reach:g}, within {max_drop:g} of the best): "
+        f"{settled} of {len(res.curves)}"
+    )
     for warning in res.warnings:
         typer.secho(f"warning: {warning}", err=True, fg=typer.colors.YELLOW)
     for path in res.paths:

@@ -112,6 +112,41 @@ def run_table(frame: pd.DataFrame, rule: Rule, metric: str = RETURN) -> pd.DataF
     return table.reset_index(drop=True)
 
 
+CURVE_COLUMNS = (
+    "label",
+    "n_seeds",
+    "best_window",
+    "last_window",
+    "drop",
+    "settled",
+)
+
+
+def curve_table(frame: pd.DataFrame, rule: Rule, metric: str = RETURN) -> pd.DataFrame:
+    """One row per curve (`CURVE_COLUMNS`), over its mean over seeds as the curve figures draw
+    it (`plots.aggregate`: a non-finite point is skipped). ``settled``: the last window is at
+    least ``rule.reach`` and no more than ``rule.max_drop`` below the best window (with
+    ``--reach -250 --max-drop 100``: every curve's last-10 mean >= -250 and within 100 of its
+    best window)."""
+    from realctl.report.plots import aggregate
+
+    agg = aggregate(frame, metric)
+    rows = []
+    for label, g in agg.groupby("label", sort=False):
+        s = score_run(g.sort_values("step")["mean"].to_numpy(dtype=float), rule)
+        rows.append(
+            {
+                "label": label,
+                "n_seeds": int(g["n_seeds"].max()),
+                "best_window": s["best_window"],
+                "last_window": s["last_window"],
+                "drop": s["drop"],
+                "settled": bool(s["last_window"] >= rule.reach and s["drop"] <= rule.max_drop),
+            }
+        )
+    return pd.DataFrame(rows, columns=list(CURVE_COLUMNS))
+
+
 @dataclass
 class Verdict:
     """The test over one candidate's runs; ``reasons`` names each criterion that failed."""
@@ -175,6 +210,20 @@ def verdict(table: pd.DataFrame, rule: Rule, reference_median: float | None = No
     )
 
 
+def curves_markdown(curves: pd.DataFrame) -> str:
+    """The curve table as markdown."""
+    lines = [
+        "| curve | seeds | best window | last window | drop | settled |",
+        "|---|---|---|---|---|---|",
+    ]
+    for r in curves.itertuples():
+        lines.append(
+            f"| {r.label} | {r.n_seeds} | {r.best_window:.1f} | {r.last_window:.1f} | "
+            f"{r.drop:.1f} | {'yes' if r.settled else 'no'} |"
+        )
+    return "\n".join(lines)
+
+
 def markdown_table(table: pd.DataFrame) -> str:
     """The run table as markdown, one line per run (returns rounded to 1 decimal)."""
     lines = [
@@ -199,6 +248,7 @@ class ConvergenceOutput:
     verdict: Verdict
     warnings: list[str]
     paths: list = field(default_factory=list)
+    curves: pd.DataFrame | None = None  # curve_table of the same runs
 
 
 def latest_runs(records: pd.DataFrame) -> set[str]:
@@ -260,15 +310,18 @@ def write_convergence(
             f"{grid}/{profile}: {len(table)} of {expected_runs} runs finished; "
             "the verdict is on part of the candidate"
         )
+    curves = curve_table(frame[frame["run_id"].isin(latest)], rule)
     out.mkdir(parents=True, exist_ok=True)
-    paths = tables.write_grids_table(
-        out / f"convergence-{grid}.csv",
-        table,
-        "convergence",
-        data,
-        profile=profile,
-        band=None,
-        tracking_uri=tracking_uri,
-        report_version=tables._report_version(report_version),
-    )
-    return ConvergenceOutput(table, result, warnings, paths)
+    paths = []
+    for name, content in ((f"convergence-{grid}", table), (f"convergence-{grid}-curves", curves)):
+        paths += tables.write_grids_table(
+            out / f"{name}.csv",
+            content,
+            "convergence",
+            data,
+            profile=profile,
+            band=None,
+            tracking_uri=tracking_uri,
+            report_version=tables._report_version(report_version),
+        )
+    return ConvergenceOutput(table, result, warnings, paths, curves)

@@ -111,6 +111,14 @@ def test_the_command_scores_every_run_of_the_grid_and_writes_the_table(store, tm
     assert base.first_reach == 10
     assert "accepted" in res.output and "ratio 1.00" in res.output
     assert (tmp_path / "convergence-pendulum.provenance.json").exists()
+    # Per curve, over the mean of seeds 0 and 1 (spread 0.05 and 0.01): REAL eps=0 is
+    # 20 * step + 6, its last 3-window (steps 7-9) 166 >= 100; the baseline's 86 is below.
+    curves = pd.read_csv(tmp_path / "convergence-pendulum-curves.csv").set_index("label")
+    assert curves.loc["REAL ε=0", "last_window"] == pytest.approx(166.0)
+    assert curves.loc["REAL ε=0", "settled"] and curves.loc["REAL ε=0", "n_seeds"] == 2
+    assert curves.loc["Model-based baseline", "last_window"] == pytest.approx(86.0)
+    assert not curves.loc["Model-based baseline", "settled"]
+    assert "curves settled (last window >= 100, within 150 of the best): 3 of 5" in res.output
 
 
 def test_the_command_fails_in_one_line_on_a_missing_profile_or_a_bad_threshold(store, tmp_path):
