@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 import torch
 from torch.nn import functional as F
 
@@ -119,3 +120,30 @@ def test_reused_fit_buffers_hold_only_the_current_fits_batches() -> None:
     seen = counts.sum(dim=(0, 1, 2)).nonzero().tolist()
     assert seen == [[5 * 4 + 2, 6], [5 * 4 + 2, 9]]
     np.testing.assert_allclose(m._n_sa.sum(dim=(-1, -2)).numpy(), 1.0, rtol=1e-6)
+
+
+def test_bad_switches_are_named_and_hidden_takes_one_width_or_several() -> None:
+    g = torch.Generator().manual_seed(0)
+    with pytest.raises(ValueError, match="action_input must be onehot or scalar, got 'x'"):
+        CategoricalEnsemble(16, 4, 3, 16, g, action_input="x")
+    with pytest.raises(ValueError, match="shuffle must be epoch or fit, got 'x'"):
+        CategoricalEnsemble(16, 4, 3, 16, g, shuffle="x")
+    m = CategoricalEnsemble(16, 4, 2, [8, 6], g)
+    widths = [lin.weight.shape[1:] for lin in m._linears]
+    assert widths == [(20, 8), (8, 6), (6, 16)]
+
+
+def test_encode_has_every_action_column_whatever_the_batch_holds() -> None:
+    m = CategoricalEnsemble(16, 4, 3, 16, torch.Generator().manual_seed(0))
+    x = m.encode(torch.tensor([2, 3]), torch.tensor([0, 1]))  # actions 2 and 3 absent
+    assert x.shape == (2, 20) and x[1, 16 + 1] == 1 and x[:, 18:].sum() == 0
+
+
+def test_last_bootstrap_is_none_until_a_bootstrapped_fit() -> None:
+    s, a, s_next = _data(50)
+    m = CategoricalEnsemble(16, 4, 3, 16, torch.Generator().manual_seed(0))
+    assert m.last_bootstrap is None
+    m.fit(s, a, s_next, epochs=1, batch_size=25, bootstrap=True)
+    assert m.last_bootstrap.shape == (3, 50)
+    m.fit(s, a, s_next, epochs=1, batch_size=25)
+    assert m.last_bootstrap is None

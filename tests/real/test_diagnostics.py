@@ -89,6 +89,9 @@ def test_bootstrap_indices_same_seed_same_resample() -> None:
     unique = [len(torch.unique(row)) / 1000 for row in a]
     assert all(0.58 < u < 0.68 for u in unique), unique
     assert not torch.equal(a[0], a[1])  # every member its own resample
+    # Every row can be drawn, the first and the last included.
+    drawn = bootstrap_indices(50, 3, torch.Generator().manual_seed(0))
+    assert torch.unique(drawn).tolist() == [0, 1, 2]
 
 
 def test_categorical_fit_uses_the_seeded_bootstrap() -> None:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 
+import pytest
 import torch
 
 from real.models.gaussian import LOGVAR_MAX, LOGVAR_MIN, GaussianEnsemble, soft_bound
@@ -165,3 +166,39 @@ def test_gaussian_members_fit_in_bf16_with_fp32_losses() -> None:
     loss16, ens16 = fit("bf16")
     assert ens16.net.net[0].weight.dtype == torch.float32  # masters stay fp32
     assert abs(loss16 - loss32) < 0.1 * abs(loss32) + 0.05, (loss16, loss32)
+
+
+@pytest.mark.parametrize("residual", [True, False])
+@pytest.mark.parametrize("l2_inputs", [False, True])
+def test_predictions_map_the_net_output_back_to_env_units_by_hand(
+    residual: bool, l2_inputs: bool
+) -> None:
+    """Every prediction, by hand from the raw net: inputs z-scored (or L2-normalised), the
+    standardised mean times out_std plus out_mean, plus s for the residual form; a sample adds
+    exp(logvar / 2) times the generator's normal draw, before the map back. The normaliser is
+    set from data, so out_mean != 0 and out_std != 1."""
+    g = torch.Generator().manual_seed(3)
+    ens = GaussianEnsemble(3, 2, 1, (8,), g, residual=residual, l2_inputs=l2_inputs)
+    assert GaussianEnsemble(3, 2, 1, (8,), g).residual is True  # the default is residual
+    obs = torch.randn(40, 2, generator=g) * 3 + 1
+    act = torch.randn(40, 1, generator=g)
+    ens.set_normaliser(obs, act, 0.5 * obs + torch.tensor([2.0, -4.0]))
+    assert float((ens.out_mean.abs() - 0.5).abs().min()) > 0.1
+    assert float((ens.out_std - 1).abs().min()) > 0.1
+    x = torch.cat([obs, act], -1)
+    x = x / x.norm(dim=-1, keepdim=True) if l2_inputs else (x - ens.in_mean) / ens.in_std
+    with torch.no_grad():
+        out = ens.net(x.unsqueeze(0).expand(3, -1, -1))
+        mu = out[..., :2]
+        lv = soft_bound(out[..., 2:], ens.min_logvar, ens.max_logvar)
+        base = obs if residual else torch.zeros_like(obs)
+        means = base + mu * ens.out_std + ens.out_mean
+        torch.testing.assert_close(ens.forward_all(obs, act), means)
+        member = torch.arange(40) % 3
+        rows = torch.arange(40)
+        z = torch.randn(40, 2, generator=torch.Generator().manual_seed(9))
+        sample = mu[member, rows] + torch.exp(0.5 * lv[member, rows]) * z
+        torch.testing.assert_close(
+            ens.predict(obs, act, member, torch.Generator().manual_seed(9)),
+            base + sample * ens.out_std + ens.out_mean,
+        )
