@@ -143,9 +143,10 @@ def _child(sock: socket.socket, wake: tuple[int, int], msg: dict[str, Any], fds:
 
 
 def serve(sock_fd: int, parent_pid: int, envs: list[str]) -> None:
-    from realctl.execution.worker import _die_with_parent
+    from realctl.execution.worker import _die_with_parent, keep_niceness
 
     _die_with_parent(parent_pid)  # the runner's death ends the server, and so every cell
+    keep_niceness()  # its forked cells stay in its session, so in its scheduling group
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the runner handles Ctrl-C
     sock = socket.socket(fileno=sock_fd)
     t0 = time.perf_counter()

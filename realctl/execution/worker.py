@@ -23,6 +23,7 @@ Start-up and exit costs cut here without changing what is stored:
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import gc
 import json
@@ -45,6 +46,23 @@ def _die_with_parent(parent_pid: int) -> None:
         pass
     if os.getppid() != parent_pid:  # the parent died before prctl took effect
         os._exit(1)
+
+
+def keep_niceness() -> None:
+    """Give this process's session the process's own nice value (Linux, sched_autogroup).
+
+    Cells and the fork server each lead a new session, and where the kernel groups sessions
+    for scheduling (``/proc/sys/kernel/sched_autogroup_enabled``) a new session is a group at
+    nice 0 that gets an equal share of the CPU against every other session: a process's nice
+    value then orders it only within its group. So `nice -n 10 realctl run` would run its cells
+    at full weight against the user's shell (measured on 2 cores: a grid and a mutation run in
+    another session at nice 19 took a core each). Only lowers priority (raising it needs
+    privilege); a no-op where there is no autogroup.
+    """
+    nice = os.getpriority(os.PRIO_PROCESS, 0)
+    if nice > 0:
+        with contextlib.suppress(OSError):
+            Path("/proc/self/autogroup").write_text(f"{nice}\n")
 
 
 def _watch_parent(parent_pid: int) -> None:
@@ -157,6 +175,7 @@ def run_worker(spec: dict[str, Any]) -> int:
     """Run one cell in this process (exec'd by the runner, or forked by the fork server)."""
     parent = int(spec.get("parent_pid", os.getppid()))
     _die_with_parent(parent)
+    keep_niceness()
     _watch_parent(parent)
     # SIGTERM from the runner: exit at once with the conventional code; the runner marks KILLED.
     signal.signal(signal.SIGTERM, lambda *_: os._exit(143))

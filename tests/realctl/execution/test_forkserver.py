@@ -3,8 +3,11 @@
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import signal
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -167,3 +170,54 @@ def test_runner_falls_back_to_spawn_when_the_server_cannot_start(tmp_path, monke
     assert res.exit_code == 0, res.output
     assert "starting each worker with spawn instead" in res.output
     assert "6 finished" in res.output
+
+
+def _autogroup_nice(pid: int) -> str:
+    try:
+        return (Path("/proc") / str(pid) / "autogroup").read_text().split()[-1]
+    except OSError:
+        return ""
+
+
+@pytest.mark.skipif(
+    Path("/proc/sys/kernel/sched_autogroup_enabled").exists() is False
+    or Path("/proc/sys/kernel/sched_autogroup_enabled").read_text().strip() != "1",
+    reason="no scheduling autogroups on this kernel",
+)
+def test_cells_keep_the_runners_niceness_in_their_new_session(tmp_path):
+    # Under `nice -n 7`: the fork server (whose forked cells share its session) and a spawned
+    # worker each lead a new session, and that session's scheduling group must be at nice 7.
+    script = (
+        "import os, sys\n"
+        "from pathlib import Path\n"
+        "from realctl.execution.forkserver import ForkServer\n"
+        "server = ForkServer(['probe'], dict(os.environ, OMP_NUM_THREADS='1'), Path(sys.argv[1]))\n"
+        "try:\n"
+        "    print(Path(f'/proc/{server.proc.pid}/autogroup').read_text().split()[-1])\n"
+        "finally:\n"
+        "    server.close()\n"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", script, str(tmp_path / "log")],
+        preexec_fn=lambda: os.nice(7),
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=True,
+    )
+    assert out.stdout.strip() == "7", out.stderr
+    spec = {"env": "probe", "seed": 0, "config": {"iterations": 1000, "seconds_per_iter": 1}}
+    spec |= {"tracking_uri": uri_for(tmp_path), "run_id": "none", "parent_pid": os.getpid()}
+    (tmp_path / "spec.json").write_text(json.dumps(spec))
+    worker = subprocess.Popen(
+        [sys.executable, "-m", "realctl.execution.worker", str(tmp_path / "spec.json")],
+        preexec_fn=lambda: os.nice(7),
+        start_new_session=True,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    try:
+        assert wait_for(lambda: _autogroup_nice(worker.pid) == "7", timeout=60)
+    finally:
+        os.killpg(worker.pid, signal.SIGKILL)
+        worker.wait()
