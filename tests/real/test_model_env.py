@@ -249,6 +249,10 @@ def test_the_member_the_adversary_picks_is_the_one_that_steps() -> None:
     base = _imagine_constant(None, ens, reward_net, ppo, gen)
     r = real.rollouts
     assert real.member is not None and 0.2 < real.member_fractions(3)[1] < 0.5
+    fracs = real.member_fractions(3)
+    counts = [int((real.member == k).sum()) for k in range(3)]
+    assert fracs == [c / real.member.numel() for c in counts]
+    assert base.member is None and base.member_fractions(3) == [0.0, 0.0, 0.0]
     torch.testing.assert_close(r.next_obs, _MEMBER_STATES[real.member])
     assert torch.equal(r.terminated, real.member == 1)
     assert not base.rollouts.terminated.any()
