@@ -15,7 +15,7 @@ from real.continuous_envs import (
     sample_reset,
     termination,
 )
-from real.model_env import StartSampler, ensemble_step, imagine
+from real.model_env import Imagined, StartSampler, ensemble_step, imagine
 from real.planners.ppo import PPO
 
 torch.set_num_threads(1)
@@ -253,6 +253,8 @@ def test_the_member_the_adversary_picks_is_the_one_that_steps() -> None:
     counts = [int((real.member == k).sum()) for k in range(3)]
     assert fracs == [c / real.member.numel() for c in counts]
     assert base.member is None and base.member_fractions(3) == [0.0, 0.0, 0.0]
+    unpicked = Imagined(r, real.env_action, torch.tensor([[0, 0], [1, 0]]), None)
+    assert unpicked.member_fractions(3) == [0.75, 0.25, 0.0]  # a member never picked: 0
     torch.testing.assert_close(r.next_obs, _MEMBER_STATES[real.member])
     assert torch.equal(r.terminated, real.member == 1)
     assert not base.rollouts.terminated.any()
