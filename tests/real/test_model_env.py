@@ -286,3 +286,22 @@ def test_the_adversary_mixes_in_uniform_picks_at_rate_eps() -> None:
         torch.testing.assert_close(share, want, atol=0.012, rtol=0)
         assert abs(from_policy.double().mean().item() - (1 - eps)) < 0.012
         assert (member[from_policy] == 1).all()
+
+
+def test_ensemble_step_samples_gaussian_members_with_its_generator() -> None:
+    # The Gaussian members' imagined next state is a draw from the chosen member, made with
+    # the generator the step was built with (the cell's imagination stream), not their mean.
+    from real.models.deterministic import RewardNet
+    from real.models.gaussian import GaussianEnsemble
+
+    g = torch.Generator().manual_seed(0)
+    ens, rnet = GaussianEnsemble(3, 3, 1, (8,), g), RewardNet(3, 1, (8,), g)
+    obs, act = torch.randn(5, 3, generator=g), torch.randn(5, 1, generator=g)
+    member = torch.tensor([0, 1, 2, 0, 1])
+    with torch.no_grad():  # as in imagine
+        nxt, rew = ensemble_step(ens, rnet, torch.Generator().manual_seed(4))(obs, act, member)
+        want = ens.predict(obs, act, member, torch.Generator().manual_seed(4))
+        mean = ens.predict(obs, act, member)
+        torch.testing.assert_close(nxt, want)
+        torch.testing.assert_close(rew, rnet(obs, act))
+    assert float((nxt - mean).abs().min()) > 0
