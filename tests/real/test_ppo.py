@@ -48,6 +48,19 @@ def test_gae_matches_reference_loop() -> None:
             assert abs(float(got[i, j]) - acc) < 1e-5
 
 
+def test_gae_of_rows_that_do_not_end_bootstraps_nothing_past_the_batch() -> None:
+    # A last row whose rollouts neither terminated nor were truncated: the recursion starts
+    # from 0 there (nothing past the batch), so its advantage is its delta; one row likewise.
+    r, v, nv = torch.tensor([[1.0], [2.0]]), torch.tensor([[0.5], [0.25]]), torch.ones(2, 1)
+    no = torch.zeros(2, 1, dtype=torch.bool)
+    got = gae(r, v, nv, no, no, 0.9, 0.8)
+    last = 2.0 + 0.9 - 0.25
+    torch.testing.assert_close(got, torch.tensor([[1.0 + 0.9 - 0.5 + 0.72 * last], [last]]))
+    torch.testing.assert_close(
+        gae(r[:1], v[:1], nv[:1], no[:1], no[:1], 0.9, 0.8), got[:1] - 0.72 * last
+    )
+
+
 def test_running_stat() -> None:
     s = RunningStat()
     x = torch.randn(1000, generator=torch.Generator().manual_seed(2)) * 3 + 5
