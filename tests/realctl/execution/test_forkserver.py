@@ -184,7 +184,31 @@ def _autogroup_nice(pid: int) -> str:
     or Path("/proc/sys/kernel/sched_autogroup_enabled").read_text().strip() != "1",
     reason="no scheduling autogroups on this kernel",
 )
+def _can_set_autogroup_nice() -> bool:
+    # A container may forbid the write (read-only /proc): then there is nothing to test.
+    probe = (
+        "from pathlib import Path\n"
+        "p = Path('/proc/self/autogroup')\n"
+        "try:\n"
+        "    p.write_text('7')\n"
+        "except OSError:\n"
+        "    pass\n"
+        "print(p.read_text().split()[-1])\n"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", probe],
+        preexec_fn=lambda: os.nice(7),
+        start_new_session=True,
+        capture_output=True,
+        text=True,
+        timeout=30,
+    )
+    return out.stdout.strip() == "7"
+
+
 def test_cells_keep_the_runners_niceness_in_their_new_session(tmp_path):
+    if not _can_set_autogroup_nice():
+        pytest.skip("this machine does not let a session set its scheduling group's nice")
     # Under `nice -n 7`: the fork server (whose forked cells share its session) and a spawned
     # worker each lead a new session, and that session's scheduling group must be at nice 7.
     script = (
