@@ -1,8 +1,10 @@
 """PPO: distributions, GAE, the update's KL and its target_kl stop, and learning CartPole on
 its true dynamics in a few iterations."""
 
+import copy
 import math
 
+import pytest
 import torch
 
 from real.continuous_envs import cartpole_step, evaluate, sample_reset
@@ -187,3 +189,70 @@ def test_max_grad_norm_bounds_each_step_and_none_is_the_thesis() -> None:
     assert out[1e6] == out[None]
     for a, b in zip(runs[1e6].policy.parameters(), runs[None].policy.parameters(), strict=True):
         assert torch.equal(a, b)
+
+
+def test_update_logs_the_mean_of_the_last_epochs_minibatches() -> None:
+    """At lr 0 the policy and critic stay put, so every minibatch is scored at ratio 1: over a
+    full partition of the batch, the mean policy loss is minus the mean standardised advantage
+    (0), the mean value loss the whole batch's, the entropy the fixed-variance Gaussian's."""
+    ppo = _gauss_ppo(lr=0.0, epochs=2)
+    b = _gauss_batch(ppo)
+    adv, ret = ppo.advantages(b)
+    out = ppo.update(b, adv, ret)
+    assert out["steps"] == 2 * (16 * 32 // 64)
+    ret_n = (ret.reshape(-1) - ppo.ret_stat.mean) / ppo.ret_stat.std  # the stat update() used
+    with torch.no_grad():
+        whole = float((ppo._v_norm(b.obs.reshape(-1, 3)) - ret_n).pow(2).mean())
+    assert abs(out["policy_loss"]) < 1e-6
+    assert out["value_loss"] > 0.05  # a critic at its start misses the returns
+    assert out["value_loss"] == pytest.approx(whole, rel=1e-5)
+    assert out["entropy"] == pytest.approx(0.5 * math.log(2 * math.pi * math.e * 0.5), rel=1e-5)
+    assert out["kl"] == pytest.approx(0.0, abs=1e-9)
+
+
+def test_a_step_follows_the_gradient_of_policy_loss_plus_half_the_value_loss() -> None:
+    """One full-batch step: the gradient it leaves on the parameters is that of
+    pl + 0.5 * vl at the starting parameters, computed here by hand."""
+    ppo = _gauss_ppo(epochs=1, minibatch=16 * 32)
+    b = _gauss_batch(ppo)
+    twin = copy.deepcopy(ppo)
+    ppo.update(b)
+    adv, ret = twin.advantages(b)
+    adv = adv.reshape(-1)
+    adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+    twin.ret_stat.update(ret.reshape(-1))
+    ret_n = (ret.reshape(-1) - twin.ret_stat.mean) / twin.ret_stat.std
+    obs, act = b.obs.reshape(-1, 3), b.action.reshape(-1, 1)
+    logp, _ = twin.policy.log_prob_entropy(obs, act)
+    ratio = torch.exp(logp - b.logp.reshape(-1))  # 1, with its gradient
+    pl = -torch.min(ratio * adv, ratio.clamp(0.8, 1.2) * adv).mean()
+    vl = (twin._v_norm(obs) - ret_n).pow(2).mean()
+    want = torch.autograd.grad(pl + 0.5 * vl, twin._params())
+    for p, g in zip(ppo._params(), want, strict=True):
+        assert torch.allclose(p.grad, g, rtol=1e-4, atol=1e-7)
+    assert any(g.abs().max() > 1e-3 for g in want[: len(list(twin.policy.parameters()))])
+
+
+def test_the_kl_stop_ends_the_whole_update_at_one_and_a_half_target_kl() -> None:
+    """Full-batch minibatches, so the KL the stop reads is the batch's, not a sample's: one
+    step moves the policy by kl1; with target_kl = kl1 / 2 (kl1 = 2 x target: between the
+    1.5 x that stops and, say, 2.5 x) the update stops before its second step and draws no
+    later epoch's permutation."""
+    n = 16 * 32
+    one = _gauss_ppo(epochs=1, minibatch=n)
+    kl1 = one.update(_gauss_batch(one))["kl"]
+    assert kl1 > 1e-4
+    for target, steps in ((kl1 / 2, 1), (kl1 / 1.2, 2)):  # 2 x target, then 1.2 x: no stop
+        ppo = _gauss_ppo(epochs=5, minibatch=n, target_kl=target)
+        b = _gauss_batch(ppo)
+        before = ppo.gen.get_state()
+        out = ppo.update(b)
+        assert out["steps"] >= steps
+        if steps == 1:
+            assert out["steps"] == 1
+            assert out["kl"] == pytest.approx(kl1, rel=1e-4)
+            g = torch.Generator()
+            g.set_state(before)
+            for _ in range(2):  # epoch 0's (one step), epoch 1's (stopped); no later epoch's
+                torch.randperm(n, generator=g)
+            assert torch.equal(g.get_state(), ppo.gen.get_state())
