@@ -217,6 +217,31 @@ def test_added_fields_at_their_neutral_value_keep_the_cell_hash():
         assert dataclasses.replace(cell, config=neutral).key == key, grid
 
 
+# The grids whose paper and quick profiles take the pre-registered PPO test's winner
+# (docs/REPRODUCTION.md); paper_v1 and quick_v1 are those profiles without it.
+PPO_WINNER = {"ppo_max_grad_norm": 0.5, "ppo_target_kl": 0.02}
+PPO_WINNER_GRIDS = ("pendulum",)
+
+
+@pytest.mark.parametrize("profile", ["paper", "quick"])
+def test_the_v1_profiles_differ_from_paper_and_quick_only_by_the_ppo_winner(profile):
+    import dataclasses
+
+    exps = load(ROOT / "experiments.toml")
+    for grid in ("frozenlake", "cartpole", "pendulum"):
+        new = {c.name: c for c in exps.cells(grid, profile)}
+        old = {c.name: c for c in exps.cells(grid, f"{profile}_v1")}
+        assert new.keys() == old.keys(), grid
+        want = PPO_WINNER if grid in PPO_WINNER_GRIDS else {}
+        for name, cell in new.items():
+            fields = [f.name for f in dataclasses.fields(cell.config)]
+            a, b = cell.config, old[name].config
+            diff = {f: getattr(a, f) for f in fields if getattr(a, f) != getattr(b, f)}
+            assert diff == want, name
+            assert all(getattr(b, f) is None for f in want), name  # v1: the thesis's (none)
+            assert (cell.key == old[name].key) == (not want), name
+
+
 def test_an_added_field_off_its_neutral_value_changes_the_hash(monkeypatch):
     from realctl import grid as grid_mod
 

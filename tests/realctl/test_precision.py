@@ -54,7 +54,9 @@ def test_precision_is_not_part_of_a_cells_identity_and_old_bf16_keys_still_match
     # code of main ed5dc9d) and the same cell at fp32.
     assert paper.key == "67206f29fe06a047"
     assert "cc8d04a84a0b072b" in paper.legacy_keys
-    assert exps.cells("pendulum", "paper")[0].key == "b86ee0ddd80e490b"
+    # paper_v1: the paper profile before the pre-registered PPO test, whose Pendulum cells are
+    # the stored ones.
+    assert exps.cells("pendulum", "paper_v1")[0].key == "b86ee0ddd80e490b"
 
 
 def _run(tmp_path, *extra: str):
