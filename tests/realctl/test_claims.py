@@ -433,3 +433,69 @@ def test_same_pace_fields_pairing_resampling_and_notes():
     assert cl.check_same_pace(short, COSINE, FAST).note == (
         "the curves share fewer than 2 evaluation points"
     )
+
+
+def test_bootstrap_diff_by_hand_paired_by_seed_label_and_unpaired():
+    """The percentile interval of resampled mean differences, drawn as stated: pairs matched
+    by seed label (not by position), each side resampled on its own when the seeds differ."""
+    a = pd.Series([1.0, 2.0, 4.0, 8.0], index=[0, 1, 2, 3])
+    b = pd.Series([2.0, 1.0, 1.0, 0.0], index=[3, 2, 1, 0])  # seed 3: 2.0, seed 0: 0.0
+    d = np.array([1.0, 1.0, 3.0, 6.0])
+    idx = np.random.default_rng(5).integers(0, 4, size=(500, 4))
+    lo, hi = np.percentile(d[idx].mean(axis=1), [5, 95])
+    got = cl.bootstrap_diff(a, b, resamples=500, confidence=0.9, rng=np.random.default_rng(5))
+    assert got == (pytest.approx(2.75), pytest.approx(lo), pytest.approx(hi), True, "4")
+    assert lo < 2.75 < hi and hi - lo > 0.5
+
+    c = pd.Series([0.0, 1.0, 5.0], index=[0, 1, 7])
+    rng = np.random.default_rng(6)
+    x, y = a.to_numpy(), c.to_numpy()
+    boot = x[rng.integers(0, 4, size=(500, 4))].mean(axis=1)
+    boot = boot - y[rng.integers(0, 3, size=(500, 3))].mean(axis=1)
+    lo, hi = np.percentile(boot, [2.5, 97.5])
+    got = cl.bootstrap_diff(a, c, resamples=500, confidence=0.95, rng=np.random.default_rng(6))
+    assert got == (pytest.approx(3.75 - 2.0), pytest.approx(lo), pytest.approx(hi), False, "4 vs 3")
+    same_count = pd.Series([0.0, 1.0, 5.0, 2.0], index=[0, 1, 2, 9])  # 4 seeds, not the same 4
+    got = cl.bootstrap_diff(
+        a, same_count, resamples=50, confidence=0.9, rng=np.random.default_rng(0)
+    )
+    assert got[3:] == (False, "4 vs 4") and got[0] == pytest.approx(3.75 - 2.0)
+
+
+def test_per_seed_common_steps_window_and_auc_by_hand():
+    df = frame(
+        {("real", 0.0): (lambda s, t: s + t / 100, range(3)), ("mean", None): rising},
+        steps=range(0, 500, 100),
+    )
+    extra = df[(df["variant"] == "real") & (df["seed"] == 1)].assign(value=lambda f: f.value + 2)
+    df = pd.concat([df, extra])  # a rerun of seed 1: its two runs are averaged
+    df = df[~((df["variant"] == "real") & (df["seed"] == 2) & (df["step"] == 400))]
+    t = cl.per_seed(df, "eval/return", ("real", 0.0))
+    assert list(t.index) == [0, 1, 2] and list(t.columns) == [0, 100, 200, 300, 400]
+    assert t.loc[1, 200] == pytest.approx(1 + 2 + 1)  # (3 + 5) / 2
+    assert math.isnan(t.loc[2, 400])
+    assert cl.per_seed(df, "eval/other", ("real", 0.0)).empty
+    assert cl.per_seed(df, "eval/return", ("real", 0.3)).empty
+    base = cl.per_seed(df, "eval/return", cl.BASELINE)
+    assert list(base.index) == list(range(6))
+    assert cl.common_steps([t, base]) == [0, 100, 200, 300]  # seed 2 lacks step 400
+    assert cl.common_steps([base]) == [0, 100, 200, 300, 400]
+    assert cl.window_k(40, "all", 0.25) == 40
+    assert cl.window_k(40, "early", 0.25) == 10
+    assert cl.window_k(41, "early", 0.25) == 11  # ceil
+    assert cl.window_k(3, "early", 0.25) == 2  # at least 2
+    assert cl.window_k(1, "early", 0.25) == 1  # never more than there are
+    assert list(cl.auc(t, [0, 100])) == pytest.approx([0.5, 2.5, 2.5])
+
+
+def test_the_verdict_is_withheld_when_either_curve_has_too_few_seeds():
+    """min_seeds counts the curve with the fewest seeds: 6 against 3 is too few."""
+    df = frame(
+        {
+            ("real", 0.0): (lambda s, t: rising(s, t) + 0.2, range(6)),
+            ("mean", None): (rising, range(3)),
+        }
+    )
+    r = cl.check_beats(df, FL_EPS0, FAST)
+    assert r.n_seeds == "6 vs 3" and r.effect == pytest.approx(0.2, abs=0.02)
+    assert r.verdict == cl.NOT_SHOWN and "a curve has 3 seeds (< 5)" in r.note
