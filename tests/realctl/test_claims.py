@@ -499,3 +499,39 @@ def test_the_verdict_is_withheld_when_either_curve_has_too_few_seeds():
     r = cl.check_beats(df, FL_EPS0, FAST)
     assert r.n_seeds == "6 vs 3" and r.effect == pytest.approx(0.2, abs=0.02)
     assert r.verdict == cl.NOT_SHOWN and "a curve has 3 seeds (< 5)" in r.note
+
+
+def test_same_pace_by_hand_unpaired_at_two_seeds_and_the_few_seeds_note():
+    """Curves flat in time, so a seed's AUC is its level: the unpaired interval is recomputed
+    here from the same draws (one resample matrix per curve, in curve order; 90% = the 5th
+    and 95th percentiles). Two seeds a curve is enough for the numbers (not the verdict)."""
+    level = {("real", 0.0): {0: 0.50, 1: 0.54}, ("mean", None): {3: 0.49, 4: 0.47}}
+    df = frame({c: (lambda s, t, c=c: level[c][s], list(v)) for c, v in level.items()})
+    df["metric"] = cl.COSINE
+    settings = cl.Settings(resamples=400, rng_seed=3)
+    r = cl.check_same_pace(df, COSINE, settings)
+    rng = np.random.default_rng(3)
+    real, base = np.array([0.50, 0.54]), np.array([0.49, 0.47])
+    boot_r = real[rng.integers(0, 2, size=(400, 2))].mean(axis=1)
+    boot_b = base[rng.integers(0, 2, size=(400, 2))].mean(axis=1)
+    lo, hi = np.percentile(boot_r - boot_b, [5, 95])
+    assert (r.paired, r.n_seeds) == (False, "2 / 2")
+    assert r.effect == pytest.approx(0.52 - 0.48)
+    assert (r.lo, r.hi) == (pytest.approx(lo), pytest.approx(hi))
+    assert r.note == "largest gap: REAL ε=0 - Model-based baseline"
+    assert r.verdict == cl.NOT_SHOWN
+
+    lonely = frame(
+        {
+            ("real", 0.0): (flat_level, [0]),
+            ("real", 0.3): (flat_level, [1]),
+            ("mean", None): flat_level,
+        }
+    )
+    lonely["metric"] = cl.COSINE
+    note = cl.check_same_pace(lonely, COSINE, settings).note
+    assert note == "fewer than 2 seeds: REAL ε=0, REAL ε=0.3"
+
+
+def flat_level(seed: int, step: int) -> float:
+    return 0.5
