@@ -156,6 +156,54 @@ def test_fit_rows_oldest_takes_the_buffers_oldest_samples_per_iter_rows() -> Non
     assert fit_rows(ContinuousConfig(), buf.data)[3].tolist() == [6.0, 7.0, 8.0, 9.0, 10.0, 11.0]
 
 
+def test_the_buffer_keeps_the_newest_rows_from_its_first_batch_on() -> None:
+    buf = _Buffer(3)
+    rows = torch.arange(5, dtype=torch.float32)
+    buf.add(rows.reshape(-1, 1), rows)  # a first batch larger than the buffer
+    assert buf.data is not None and buf.data[1].tolist() == [2.0, 3.0, 4.0]
+    buf.add(torch.tensor([[5.0]]), torch.tensor([5.0]))
+    assert buf.data[1].tolist() == [3.0, 4.0, 5.0] and len(buf) == 3
+
+
+def _tiny(**kw) -> MemorySink:
+    cfg = ContinuousConfig(
+        env="pendulum",
+        iterations=2,
+        samples_per_iter=100,
+        model_epochs=2,
+        imagined_steps=400,
+        eval_episodes=2,
+        buffer_size=200,
+        **SMALL,
+        **kw,
+    )
+    sink = MemorySink()
+    run_continuous(cfg, sink, Rngs.from_seed(0))
+    return sink
+
+
+def test_the_run_fits_the_rows_model_fit_rows_names() -> None:
+    """Iteration 1's buffer is one batch, so "oldest" fits the same rows; iteration 2's holds
+    two, and the fit (so its loss) differs."""
+    full, oldest = _tiny(), _tiny(model_fit_rows="oldest")
+    assert full.curve("model/loss")[0] == oldest.curve("model/loss")[0]
+    assert full.curve("model/loss")[1] != oldest.curve("model/loss")[1]
+
+
+def test_the_ppo_bounds_reach_the_runs_ppo() -> None:
+    """ppo_target_kl and ppo_max_grad_norm (the Pendulum profiles' settings) are the PPO's,
+    and a clip that binds changes the run. Only a little: Adam's step is blind to a gradient's
+    scale, so a clip at 1e-4 moves the first update's KL by under 1% (it reweights the steps
+    against each other, it does not shrink them)."""
+    cfg = ContinuousConfig(env="pendulum", ppo_target_kl=0.02, ppo_max_grad_norm=0.5, **SMALL)
+    _, _, ppo, _ = build_agent(cfg, _gen())
+    assert (ppo.target_kl, ppo.max_grad_norm) == (0.02, 0.5)
+    free, clipped = _tiny(), _tiny(ppo_max_grad_norm=1e-4)
+    assert free.curve("ppo/steps") == clipped.curve("ppo/steps")  # no stop: every step taken
+    assert free.curve("ppo/kl")[0] != clipped.curve("ppo/kl")[0]
+    assert free.curve("ppo/kl")[0] == pytest.approx(clipped.curve("ppo/kl")[0], rel=0.01)
+
+
 @pytest.mark.parametrize("shuffle", ["epoch", "fit"])
 def test_fit_shuffle_draws_one_permutation_per_fit(shuffle: str) -> None:
     def fit(epochs: int) -> tuple[torch.Tensor, torch.Tensor]:
