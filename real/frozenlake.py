@@ -93,6 +93,11 @@ def collect_real(
     return rows, int(obs)
 
 
+def fifo_add(buf: np.ndarray, rows: np.ndarray, size: int) -> np.ndarray:
+    """The FIFO buffer (N, 3) after appending rows (n, 3): its newest `size` rows, oldest first."""
+    return np.concatenate([buf, rows])[-size:]
+
+
 def run_frozenlake(cfg: FrozenLakeConfig, sink: MetricsSink, rngs: Rngs) -> None:
     """Train one FrozenLake cell to `cfg.total_samples` real samples, logging to `sink`.
 
@@ -216,7 +221,7 @@ def run_frozenlake(cfg: FrozenLakeConfig, sink: MetricsSink, rngs: Rngs) -> None
 
         # -- 2. collect real steps, eps_pi-greedy on the main table
         rows, obs = collect_real(env, obs, q_main, cfg, rngs.np)
-        buf = np.concatenate([buf, rows])[-cfg.buffer_size :]
+        buf = fifo_add(buf, rows, cfg.buffer_size)
 
         # -- 3. refit the ensemble on the buffer
         loss = model.fit(

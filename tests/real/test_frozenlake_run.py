@@ -7,9 +7,10 @@ import io
 import numpy as np
 import pytest
 
+from real import frozenlake
 from real.config import FrozenLakeConfig
 from real.envs import frozenlake_facts
-from real.frozenlake import run_frozenlake
+from real.frozenlake import fifo_add, run_frozenlake
 from real.rng import Rngs
 from real.sink import MemorySink
 from tests.cpukind import pinned_kind_only
@@ -163,3 +164,38 @@ def test_the_runs_eps_reaches_the_adversary() -> None:
     np.testing.assert_allclose(shares, 1 / 3, atol=0.01)
     shares = np.array([greedy.curve(f"adversary/choice_{m}")[0] for m in range(3)])
     assert np.abs(shares - 1 / 3).max() > 0.05, shares
+
+
+def test_the_buffer_keeps_the_newest_rows() -> None:
+    rows = np.arange(15).reshape(5, 3)
+    buf = fifo_add(np.zeros((0, 3), dtype=np.int64), rows, 3)
+    assert buf.tolist() == rows[2:].tolist()
+    buf = fifo_add(buf, np.full((1, 3), 99), 3)
+    assert buf.tolist() == [*rows[3:].tolist(), [99, 99, 99]]
+
+
+@pytest.mark.parametrize("variant", ["real", "mean"])
+def test_the_configs_q_learning_settings_reach_imagination(monkeypatch, variant: str) -> None:
+    """The real q_learning_episodes and FIFO, called through recorders: every iteration's call
+    gets the config's rates and buffer size (values off the defaults, so a constant in place of
+    a field shows)."""
+    calls = []
+    inner = frozenlake.q_learning_episodes
+
+    def recorded(*args, **kw):
+        calls.append((args, kw))
+        return inner(*args, **kw)
+
+    sizes = []
+    fifo = frozenlake.fifo_add
+    monkeypatch.setattr(frozenlake, "q_learning_episodes", recorded)
+    monkeypatch.setattr(frozenlake, "fifo_add", lambda *a: sizes.append(len(fifo(*a))) or fifo(*a))
+    cfg = dict(q_lr=0.3, gamma=0.9, explore_eps=0.2, max_episode_steps=40, eps=0.6)
+    _run(0, variant=variant, buffer_size=150, **cfg)
+    assert len(calls) == 3  # 300 samples, 100 an iteration
+    assert sizes == [100, 150, 150]
+    for args, kw in calls:
+        assert (kw["lr"], kw["gamma"], kw["eps_main"], kw["max_steps"]) == (0.3, 0.9, 0.2, 40)
+        assert kw["eps_adv"] == 0.6 or variant == "mean"  # the baseline has no adversary
+        assert len(args[3]) == 50  # imagined_episodes start states
+        assert (args[1] is None) == (variant == "mean")
