@@ -475,3 +475,34 @@ def test_robustness_loads_a_policy_built_with_the_switches() -> None:
     obs = torch.randn(8, 4, generator=_gen(1))
     with torch.no_grad():
         assert torch.equal(policy(obs), ppo.policy(obs))
+
+
+def test_build_agent_passes_every_ppo_and_adversary_setting_on() -> None:
+    """Values off the defaults, so a constant left in place of a config field shows."""
+    cfg = ContinuousConfig(
+        env="pendulum",
+        variant="real",
+        eps=0.3,
+        n_members=4,
+        policy_var=0.3,
+        ppo_lr=1e-3,
+        ppo_clip=0.1,
+        ppo_epochs=3,
+        ppo_minibatch=77,
+        gamma=0.9,
+        gae_lambda=0.8,
+        adversary_lr=2e-3,
+        adversary_epochs=2,
+        **SMALL,
+    )
+    ensemble, _, ppo, adv = build_agent(cfg, _gen())
+    assert (ppo.clip, ppo.epochs, ppo.minibatch, ppo.gamma, ppo.lam) == (0.1, 3, 77, 0.9, 0.8)
+    assert ppo.opt.param_groups[0]["lr"] == 1e-3 and ppo.policy.std == pytest.approx(0.3**0.5)
+    assert adv is not None and (adv.eps, adv.epochs, adv.minibatch, adv.n_members) == (
+        0.3,
+        2,
+        77,
+        4,
+    )
+    assert adv.opt.param_groups[0]["lr"] == 2e-3
+    assert ensemble.n_members == 4
