@@ -24,12 +24,40 @@ def test_log_probs_match_torch_distributions() -> None:
     lp, ent = cat.log_prob_entropy(obs, a)
     torch.testing.assert_close(lp, ref.log_prob(a))
     torch.testing.assert_close(ent, ref.entropy())
-    gauss = Policy(3, None, 1, (8,), 0.5, g)  # variance 0.5
-    a, logp = gauss.sample(obs, g)
-    ref = torch.distributions.Normal(gauss(obs), math.sqrt(0.5))
-    torch.testing.assert_close(logp, ref.log_prob(a).sum(-1))
-    lp, ent = gauss.log_prob_entropy(obs, a)
-    torch.testing.assert_close(ent, ref.entropy().sum(-1))
+    for act_dim in (1, 2):  # every env has one action dim; a new one may have more
+        gauss = Policy(3, None, act_dim, (8,), 0.5, g)  # variance 0.5
+        a, logp = gauss.sample(obs, g)
+        ref = torch.distributions.Normal(gauss(obs), math.sqrt(0.5))
+        torch.testing.assert_close(logp, ref.log_prob(a).sum(-1))
+        lp, ent = gauss.log_prob_entropy(obs, a)
+        torch.testing.assert_close(lp, ref.log_prob(a).sum(-1))
+        torch.testing.assert_close(ent, ref.entropy().sum(-1))
+
+
+def test_discrete_samples_follow_the_policys_probabilities() -> None:
+    """Gumbel-max draws: the action frequencies are the softmax of the logits."""
+    g = torch.Generator().manual_seed(1)
+    cat = Policy(3, 3, 1, (4,), 0.5, g)
+    probs = torch.tensor([0.2, 0.3, 0.5])
+    with torch.no_grad():
+        last = cat.net[-1]
+        last.weight.zero_()
+        last.bias.copy_(probs.log())
+    a, logp = cat.sample(torch.zeros(40_000, 3), g)
+    freq = torch.bincount(a, minlength=3) / a.numel()
+    assert torch.allclose(freq, probs, atol=0.01), freq  # 4 std of a frequency: ~0.01
+    torch.testing.assert_close(logp, probs.log()[a])
+
+
+def test_value_is_in_return_units() -> None:
+    """The critic regresses standardised returns; value() maps them back: out * std + mean."""
+    ppo = _gauss_ppo()
+    ppo.ret_stat.update(torch.tensor([-1000.0, -900.0, -1100.0]))
+    obs = torch.randn(5, 3, generator=torch.Generator().manual_seed(2))
+    with torch.no_grad():
+        out = ppo.critic(obs).squeeze(-1)
+    std = math.sqrt(20_000 / 3)
+    torch.testing.assert_close(ppo.value(obs), out * std - 1000.0)
 
 
 def test_gae_matches_reference_loop() -> None:
