@@ -139,3 +139,28 @@ def test_l2_normalise_scales_each_vector_along_the_last_dim() -> None:
     torch.testing.assert_close(y.norm(dim=-1), torch.ones(2, 4))
     torch.testing.assert_close(y * x.norm(dim=-1, keepdim=True), x)
     torch.testing.assert_close(l2_normalise(x[0]), y[0])  # the same for one (B, d) batch
+
+
+def test_fit_reports_the_last_epochs_loss_over_every_row_and_raw_mse_by_hand() -> None:
+    """At lr 0 the nets stay put, so the last epoch's loss is known: each minibatch's mean
+    weighted by its rows (10 rows in batches of 4, 4, 2), i.e. the whole buffer's standardised
+    MSE, averaged over members; raw_mse is the same in env units."""
+    g = torch.Generator().manual_seed(3)
+    ens = DeterministicEnsemble(3, 4, 1, (16,), g)
+    rnet = RewardNet(4, 1, (8,), g)
+    obs, act = torch.randn(10, 4, generator=g), torch.randn(10, 1, generator=g)
+    nxt, rew = obs + 0.3 * torch.randn(10, 4, generator=g), torch.randn(10, generator=g)
+    fitter = ModelFitter(ens, rnet, 0.0, 2, 4, g)
+    loss_m, loss_r = fitter.fit(obs, act, nxt, rew)
+    with torch.no_grad():
+        x = ens.normalise_inputs(obs, act)
+        y = (nxt - obs - ens.out_mean) / ens.out_std
+        want_m = (ens.net(x.unsqueeze(0).expand(3, -1, -1)) - y).pow(2).mean()
+        yr = (rew - rnet.out_mean) / rnet.out_std
+        want_r = (rnet.net(x.unsqueeze(0))[0, :, 0] - yr).pow(2).mean()
+    assert abs(loss_m - float(want_m)) < 1e-5 * float(want_m)
+    assert abs(loss_r - float(want_r)) < 1e-5 * float(want_r)
+    raw_m, raw_r = fitter.raw_mse(obs, act, nxt, rew)
+    with torch.no_grad():
+        assert abs(raw_m - float((ens.forward_all(obs, act) - nxt).pow(2).mean())) < 1e-6
+        assert abs(raw_r - float((rnet(obs, act) - rew).pow(2).mean())) < 1e-6
