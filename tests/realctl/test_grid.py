@@ -220,7 +220,7 @@ def test_added_fields_at_their_neutral_value_keep_the_cell_hash():
 # The grids whose paper and quick profiles take the pre-registered PPO test's winner
 # (docs/REPRODUCTION.md); paper_v1 and quick_v1 are those profiles without it.
 PPO_WINNER = {"ppo_max_grad_norm": 0.5, "ppo_target_kl": 0.02}
-PPO_WINNER_GRIDS = ("pendulum",)
+PPO_WINNER_GRIDS = ("cartpole", "pendulum")
 
 
 @pytest.mark.parametrize("profile", ["paper", "quick"])

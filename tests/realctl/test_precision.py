@@ -46,16 +46,16 @@ def test_bad_precision_is_refused():
 
 def test_precision_is_not_part_of_a_cells_identity_and_old_bf16_keys_still_match():
     exps = load(ROOT / "experiments.toml")
-    paper = exps.cells("cartpole", "paper")[0]
+    # paper_v1: the paper profile before the pre-registered PPO test, whose cells are the
+    # stored ones.
+    paper = exps.cells("cartpole", "paper_v1")[0]
     assert paper.config.precision == "auto"
     for p in ("fp32", "bf16"):
-        assert exps.cells("cartpole", "paper", precision=p)[0].key == paper.key
+        assert exps.cells("cartpole", "paper_v1", precision=p)[0].key == paper.key
     # Pinned before the change: the paper CartPole cell stored with precision "bf16" (by the
     # code of main ed5dc9d) and the same cell at fp32.
     assert paper.key == "67206f29fe06a047"
     assert "cc8d04a84a0b072b" in paper.legacy_keys
-    # paper_v1: the paper profile before the pre-registered PPO test, whose Pendulum cells are
-    # the stored ones.
     assert exps.cells("pendulum", "paper_v1")[0].key == "b86ee0ddd80e490b"
 
 
