@@ -36,13 +36,16 @@ bench: install
 
 # Mutation testing (docs/TESTING.md): mutmut mutates real/ and realctl/report/claims.py
 # ([tool.mutmut] in pyproject.toml) and runs the fast unit tests against each mutant, on
-# MUTANT_JOBS processes; MUTANTS narrows it to mutant-name patterns, e.g. "real.planners.*".
+# MUTANT_JOBS processes. MUTANTS picks the mutants by name pattern: by default the core modules
+# (planners, adversary, model_env, models, claims), the part meant to finish within about an
+# hour on 2 cores; `make mutants MUTANTS=` runs every mutant of real/ (several hours).
 # The report (per-module kill rate, the survivors) goes to mutants/report.md.
 MUTANT_JOBS ?= 2
-MUTANTS ?=
+CORE_MUTANTS := real.planners.* real.adversary.* real.model_env.* real.models.* realctl.report.claims.*
+MUTANTS ?= $(CORE_MUTANTS)
 mutants: install
-	OMP_NUM_THREADS=1 $(BIN)/mutmut run --max-children $(MUTANT_JOBS) $(MUTANTS)
-	$(BIN)/python tools/mutants_report.py | tee mutants/report.md
+	OMP_NUM_THREADS=1 $(BIN)/mutmut run --max-children $(MUTANT_JOBS) $(foreach p,$(MUTANTS),"$(p)")
+	$(BIN)/python tools/mutants_report.py $(foreach p,$(MUTANTS),"$(p)") | tee mutants/report.md
 
 clean:
 	rm -rf .pytest_cache build *.egg-info mutants

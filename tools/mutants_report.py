@@ -1,14 +1,18 @@
 """Summarise a `mutmut run` (make mutants): per module, how many mutants each status has, the
 kill rate, and the surviving mutants by name (`mutmut show NAME` prints one's diff).
 
-Reads `mutmut results --all true` (run from the repository root, after `mutmut run`) and
-writes markdown to stdout. Kill rate = killed / (killed + survived): mutants with no test
-reaching them are counted apart, and timeouts and crashes count as killed.
+Reads `mutmut results --all true` (run from the repository root, after `mutmut run`), or a
+saved copy of it given as `--from FILE`, and writes markdown to stdout. Name patterns (the
+ones `mutmut run` took, fnmatch-style) restrict the report to those mutants. Kill rate =
+killed / (killed + survived): mutants with no test reaching them are counted apart, and
+timeouts and crashes count as killed.
 """
 
 from __future__ import annotations
 
+import argparse
 import collections
+import fnmatch
 import subprocess
 import sys
 from pathlib import Path
@@ -70,9 +74,13 @@ def _row(mod: str, c: collections.Counter, statuses: list[str]) -> str:
     return f"| {mod} | {sum(c.values())} | {killed} | {c['survived']} | {rate} | {rest} |"
 
 
-def main() -> None:
-    if len(sys.argv) > 1:
-        text = Path(sys.argv[1]).read_text()
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("patterns", nargs="*", help="mutant-name patterns, e.g. 'real.models.*'")
+    ap.add_argument("--from", dest="source", type=Path, help="saved `mutmut results` output")
+    args = ap.parse_args(argv)
+    if args.source is not None:
+        text = args.source.read_text()
     else:
         text = subprocess.run(
             [sys.executable, "-m", "mutmut", "results", "--all", "true"],
@@ -80,7 +88,14 @@ def main() -> None:
             text=True,
             check=True,
         ).stdout
-    print(report(parse(text)))
+    print(report(select(parse(text), args.patterns)))
+
+
+def select(rows: list[tuple[str, str]], patterns: list[str]) -> list[tuple[str, str]]:
+    """The rows whose mutant name matches one of `patterns` (every row when there are none)."""
+    if not patterns:
+        return rows
+    return [r for r in rows if any(fnmatch.fnmatch(r[0], p) for p in patterns)]
 
 
 if __name__ == "__main__":

@@ -535,3 +535,72 @@ def test_same_pace_by_hand_unpaired_at_two_seeds_and_the_few_seeds_note():
 
 def flat_level(seed: int, step: int) -> float:
     return 0.5
+
+
+def test_same_pace_flips_the_largest_gap_to_positive_and_names_every_pair_outside():
+    """Four curves flat in time, so a seed's AUC is its level. The pair with the largest mean
+    gap is (REAL ε=0.3, baseline), tied exactly with (REAL ε=0.6, baseline): the first in curve
+    order is reported, flipped so the gap is positive (interval negated and swapped). REAL ε=0
+    has a small mean gap to ε=0.3 but a wide interval: the pick is by the gap, not the bound."""
+    spread = [-0.4, -0.24, -0.08, 0.08, 0.24, 0.4]
+    wobble = [0.01, -0.01, 0.02, -0.02, 0.005, -0.005]
+    level = {
+        ("real", 0.0): [0.53 + x for x in spread],
+        ("real", 0.3): [0.5] * 6,
+        ("real", 0.6): [0.5] * 6,
+        ("mean", None): [0.58 + x for x in wobble],
+    }
+    df = frame({c: (lambda s, t, c=c: level[c][s]) for c in level}, metric=cl.COSINE)
+    settings = cl.Settings(resamples=500, rng_seed=11)
+    r = cl.check_same_pace(df, COSINE, settings)
+    mat = np.array([level[c] for c in level])  # (curves, seeds) in curve order
+    idx = np.random.default_rng(11).integers(0, 6, size=(500, 6))
+    boot = mat[:, idx].mean(axis=2)
+    lo, hi = np.percentile(boot[1] - boot[3], [5, 95])  # REAL ε=0.3 - baseline, unflipped
+    assert r.effect == pytest.approx(0.08) and (r.lo, r.hi) == (
+        pytest.approx(-hi),
+        pytest.approx(-lo),
+    )
+    assert 0.06 < r.lo < 0.08 < r.hi
+    assert r.verdict == cl.CONTRADICTED
+    assert r.note == (
+        "largest gap: Model-based baseline - REAL ε=0.3; shown to differ by more than the "
+        "margin: REAL ε=0.3 - Model-based baseline, REAL ε=0.6 - Model-based baseline"
+    )
+
+
+def test_results_carry_the_claims_grid_metric_settings_and_test_text():
+    df = frame({("real", 0.0): lambda s, t: rising(s, t) + 0.2, ("mean", None): rising})
+    settings = cl.Settings(resamples=300, rng_seed=9, confidence=0.9)
+    r = cl.check_beats(df, CARTPOLE, settings)
+    assert (r.grid, r.metric, r.window) == ("cartpole", CARTPOLE.metric, CARTPOLE.window)
+    assert (r.resamples, r.rng_seed, r.interval) == (300, 9, "90% bootstrap")
+    assert r.test == "bootstrap CI of the AUC difference (instance - baseline), superiority"
+    short = frame({("real", 0.0): rising, ("mean", None): rising}, steps=[0])
+    assert cl.check_beats(short, CARTPOLE, settings).note == (
+        "the curves share fewer than 2 evaluation points"
+    )
+    s = cl.check_same_pace(frame({("real", 0.0): rising, ("mean", None): rising}), COSINE, settings)
+    assert (s.grid, s.metric, s.rng_seed, s.resamples) == ("frozenlake", cl.COSINE, 9, 300)
+
+
+def test_two_seeds_a_curve_give_the_numbers_and_a_withheld_verdict_joined_to_the_note():
+    """2 seeds is the fewest the bootstrap takes; under min_seeds the verdict is withheld and
+    the reason is appended to the check's own note."""
+    two = frame(
+        {("real", 0.0): (lambda s, t: rising(s, t) + 0.2, [0, 1]), ("mean", None): (rising, [0, 1])}
+    )
+    r = cl.check_beats(two, FL_EPS0, FAST)
+    assert r.n_seeds == "2" and r.effect == pytest.approx(0.2, abs=0.02)
+    assert r.verdict == cl.NOT_SHOWN
+    assert r.note == "would be 'holds', but a curve has 2 seeds (< 5): no verdict"
+    flat = lambda s, t: 0.5 + noise(s, t) / 10  # noqa: E731
+    above = lambda s, t: flat(s, t) + 0.002  # noqa: E731
+    three = frame({("real", 0.0): (flat, range(3)), ("mean", None): (above, range(3))})
+    three["metric"] = cl.COSINE
+    p = cl.check_same_pace(three, COSINE, FAST)
+    assert p.verdict == cl.NOT_SHOWN and p.effect == pytest.approx(0.002)
+    assert p.note == (
+        "largest gap: Model-based baseline - REAL ε=0; "
+        "would be 'holds', but a curve has 3 seeds (< 5): no verdict"
+    )
