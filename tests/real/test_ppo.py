@@ -284,3 +284,70 @@ def test_the_kl_stop_ends_the_whole_update_at_one_and_a_half_target_kl() -> None
             for _ in range(2):  # epoch 0's (one step), epoch 1's (stopped); no later epoch's
                 torch.randperm(n, generator=g)
             assert torch.equal(g.get_state(), ppo.gen.get_state())
+
+
+def test_mlp_layout_init_bounds_and_the_same_weights_with_or_without_l2_and_out_act() -> None:
+    """Linear layers of the given widths with `act` between them (not after the last), weights
+    and biases uniform within +-1/sqrt(fan_in), the last layer shrunk by `out_scale`; the L2
+    input and the output activation add no parameter and draw nothing."""
+    from real.models.ensemble import L2Normalise
+    from real.planners.ppo import mlp
+
+    net = mlp(5, (64, 48), 3, torch.Generator().manual_seed(0), torch.nn.ReLU, out_scale=0.1)
+    kinds = [type(m) for m in net]
+    assert kinds == [
+        torch.nn.Linear,
+        torch.nn.ReLU,
+        torch.nn.Linear,
+        torch.nn.ReLU,
+        torch.nn.Linear,
+    ]
+    lins = [m for m in net if isinstance(m, torch.nn.Linear)]
+    assert [(m.in_features, m.out_features) for m in lins] == [(5, 64), (64, 48), (48, 3)]
+    for lin, scale in zip(lins, (1.0, 1.0, 0.1), strict=True):
+        bound = scale / math.sqrt(lin.in_features)
+        for p in (lin.weight.detach(), lin.bias.detach()):
+            assert float(p.abs().max()) <= bound and float(p.abs().max()) > 0.8 * bound
+    wrapped = mlp(
+        5,
+        (64, 48),
+        3,
+        torch.Generator().manual_seed(0),
+        torch.nn.ReLU,
+        out_scale=0.1,
+        l2_input=True,
+        out_act=torch.nn.Tanh,
+    )
+    assert isinstance(wrapped[0], L2Normalise) and isinstance(wrapped[-1], torch.nn.Tanh)
+    for a, b in zip(net.parameters(), wrapped.parameters(), strict=True):
+        assert torch.equal(a, b)
+    plain = mlp(5, (8,), 2, torch.Generator().manual_seed(0))
+    assert [type(m) for m in plain] == [torch.nn.Linear, torch.nn.Tanh, torch.nn.Linear]
+
+
+def test_ppo_defaults_are_the_thesis_layout_with_every_switch_off() -> None:
+    """What `PPO(...)` does with only the required settings: tanh hidden layers, no L2 input,
+    an unbounded output, one Adam group at `lr`, no entropy bonus, gamma * V(s') bootstraps,
+    no KL stop and no gradient clip. The policy's last layer starts at 0.01 of its bound."""
+    from real.models.ensemble import L2Normalise
+
+    ppo = _gauss_ppo()
+    for net in (ppo.policy.net, ppo.critic):
+        assert not any(isinstance(m, L2Normalise) for m in net)
+        assert not isinstance(net[-1], torch.nn.Tanh)
+        assert [type(m) for m in net][1] is torch.nn.Tanh
+    assert len(ppo.opt.param_groups) == 1 and ppo.opt.param_groups[0]["lr"] == 3e-3
+    assert (ppo.entropy_coef, ppo.cut_bootstrap) == (0.0, "next_value")
+    assert (ppo.target_kl, ppo.max_grad_norm, ppo.device) == (None, None, "cpu")
+    assert (ppo.clip, ppo.epochs, ppo.minibatch, ppo.gamma, ppo.lam) == (0.2, 10, 64, 0.99, 0.95)
+    last = ppo.policy.net[-1]
+    assert float(last.weight.detach().abs().max()) <= 0.01 / math.sqrt(16)
+    assert ppo.policy.std == pytest.approx(math.sqrt(0.5))
+    assert ppo.policy.log_std == pytest.approx(0.5 * math.log(0.5))
+    assert (ppo.ret_stat.count, ppo.ret_stat.mean, ppo.ret_stat.m2) == (0, 0.0, 0.0)
+    split = _gauss_ppo(critic_lr=1e-4, l2_input=True, tanh_out=True)
+    assert [g["lr"] for g in split.opt.param_groups] == [3e-3, 1e-4]
+    assert [len(g["params"]) for g in split.opt.param_groups] == [4, 4]
+    assert isinstance(split.policy.net[0], L2Normalise) and isinstance(split.critic[0], L2Normalise)
+    assert isinstance(split.policy.net[-1], torch.nn.Tanh)
+    assert not isinstance(split.critic[-1], torch.nn.Tanh)  # only the policy is bounded
