@@ -190,6 +190,10 @@ class ModelFitter:
         bootstrap: bool = False,
         shuffle: Literal["epoch", "fit"] = "epoch",
     ) -> None:
+        if precision not in ("fp32", "bf16"):
+            raise ValueError(f"precision must be 'fp32' or 'bf16', not {precision!r}")
+        if shuffle not in ("epoch", "fit"):
+            raise ValueError(f"shuffle must be 'epoch' or 'fit', not {shuffle!r}")
         self.ensemble, self.reward = ensemble, reward
         self.shuffle = shuffle
         self.last_perm: torch.Tensor | None = None  # (E+1, N) order of the last fit's last epoch
@@ -198,13 +202,9 @@ class ModelFitter:
         self.last_bootstrap: torch.Tensor | None = None  # (E, N) indices of the last fit
         self.epochs, self.batch, self.gen = epochs, batch, generator
         params = list(ensemble.net.parameters()) + list(reward.net.parameters())
-        dev = next(ensemble.parameters()).device
-        # fused Adam: one kernel for all parameter tensors (CPU supports it in torch >= 2.4).
-        try:
-            self.opt = torch.optim.Adam(params, lr=lr, fused=True)
-        except (RuntimeError, TypeError):  # pragma: no cover - older torch / device without fused
-            self.opt = torch.optim.Adam(params, lr=lr, foreach=True)
-        self.device = dev
+        # fused Adam: one kernel for all parameter tensors (CPU and CUDA, torch >= 2.4).
+        self.opt = torch.optim.Adam(params, lr=lr, fused=True)
+        self.device = next(ensemble.parameters()).device
 
     def fit(
         self, obs: torch.Tensor, act: torch.Tensor, next_obs: torch.Tensor, rew: torch.Tensor

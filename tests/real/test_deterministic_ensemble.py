@@ -164,3 +164,25 @@ def test_fit_reports_the_last_epochs_loss_over_every_row_and_raw_mse_by_hand() -
     with torch.no_grad():
         assert abs(raw_m - float((ens.forward_all(obs, act) - nxt).pow(2).mean())) < 1e-6
         assert abs(raw_r - float((rnet(obs, act) - rew).pow(2).mean())) < 1e-6
+
+
+def test_fitter_defaults_bad_switches_and_nothing_recorded_before_a_fit() -> None:
+    """Defaults: fp32 (no bf16 shadow), a fresh shuffle every epoch, no bootstrap, one fused Adam
+    over both nets at `lr`; a misspelt switch is an error naming it, not a silent fp32 / epoch."""
+    import pytest
+
+    g = torch.Generator().manual_seed(0)
+    ens = DeterministicEnsemble(2, 3, 1, (8,), g)
+    rnet = RewardNet(3, 1, (4,), g)
+    fitter = ModelFitter(ens, rnet, 2e-3, 2, 16, g)
+    assert fitter.shadow is None and fitter.shuffle == "epoch" and fitter.bootstrap is False
+    assert fitter.last_perm is None and fitter.last_bootstrap is None
+    (group,) = fitter.opt.param_groups
+    assert group["lr"] == 2e-3 and group["fused"] is True
+    n_params = len(list(ens.net.parameters())) + len(list(rnet.net.parameters()))
+    assert len(group["params"]) == n_params
+    assert fitter.device == torch.device("cpu")
+    with pytest.raises(ValueError, match="precision must be 'fp32' or 'bf16', not 'FP32'"):
+        ModelFitter(ens, rnet, 1e-3, 1, 8, g, precision="FP32")  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="shuffle must be 'epoch' or 'fit', not 'epochs'"):
+        ModelFitter(ens, rnet, 1e-3, 1, 8, g, shuffle="epochs")  # type: ignore[arg-type]
