@@ -186,3 +186,12 @@ def test_fitter_defaults_bad_switches_and_nothing_recorded_before_a_fit() -> Non
         ModelFitter(ens, rnet, 1e-3, 1, 8, g, precision="FP32")  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="shuffle must be 'epoch' or 'fit', not 'epochs'"):
         ModelFitter(ens, rnet, 1e-3, 1, 8, g, shuffle="epochs")  # type: ignore[arg-type]
+
+
+def test_targets_are_the_change_of_state_or_with_residual_off_the_next_state() -> None:
+    g = torch.Generator().manual_seed(0)
+    obs = torch.randn(5, 3, generator=g)
+    nxt = torch.randn(5, 3, generator=g)
+    assert torch.equal(DeterministicEnsemble(2, 3, 1, (4,), g).targets(obs, nxt), nxt - obs)
+    flat = DeterministicEnsemble(2, 3, 1, (4,), g, residual=False)
+    assert torch.equal(flat.targets(obs, nxt), nxt)
