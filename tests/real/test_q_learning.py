@@ -317,3 +317,21 @@ def test_the_next_action_is_chosen_after_the_update() -> None:
         max_steps=2,
     )
     np.testing.assert_allclose(q[0], [0.25, 0.2, 0.0, 0.0])
+
+
+def test_greedy_return_defaults_episode_cap_and_argument_errors() -> None:
+    """100 steps an episode by default (a rewarding self-loop earns exactly the cap), and the
+    argument errors say what was passed."""
+    loop, terminal = _to(0), np.zeros(16, bool)
+    reward = np.zeros(16)
+    reward[0] = 1.0
+    rng = np.random.default_rng(0)
+    q = np.zeros((16, 4))
+    assert greedy_return(q, None, loop, 0, terminal, reward, rng, n_episodes=3) == 100.0
+    assert greedy_return(q, None, loop, 0, terminal, reward, rng, n_episodes=3, max_steps=7) == 7
+    with pytest.raises(ValueError, match="without an adversary pass one table, got 3"):
+        greedy_return(q, None, np.concatenate([loop] * 3), 0, terminal, reward, rng, n_episodes=1)
+    with pytest.raises(ValueError, match="starts has 2 entries for 3 episodes"):
+        greedy_return(
+            q, None, loop, 0, terminal, reward, rng, n_episodes=3, starts=np.zeros(2, np.int64)
+        )
