@@ -1,12 +1,11 @@
-"""Precision is the machine's choice: `auto`, what a run records, the mixed-precision warning,
-and a grid resumed across a precision change. The hardware answer is injected both ways with
-REALCTL_BF16_UNITS, so these hold on any CPU kind."""
+"""Precision in the tool: what a run records, the mixed-precision warning, and a grid resumed
+across a precision change (the choice itself is tests/real/test_precision.py). The hardware
+answer is injected both ways with REALCTL_BF16_UNITS, so these hold on any CPU kind."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
-import pytest
 from typer.testing import CliRunner
 
 from real.models import precision
@@ -19,29 +18,6 @@ from tests.realctl.probe_grid import uri_for
 
 ROOT = Path(__file__).resolve().parents[2]
 cli = CliRunner()
-
-
-@pytest.mark.parametrize(
-    ("units", "env", "asked", "used"),
-    [
-        ("1", "cartpole", "auto", "bf16"),  # native units and shown equivalent
-        ("0", "cartpole", "auto", "fp32"),  # emulated bf16 would be ~11x slower
-        ("1", "pendulum", "auto", "fp32"),  # not shown equivalent: fp32 everywhere
-        ("0", "pendulum", "auto", "fp32"),
-        ("0", "cartpole", "bf16", "bf16"),  # asked by name: as asked
-        ("1", "cartpole", "fp32", "fp32"),
-    ],
-)
-def test_auto_picks_bf16_only_with_native_units_and_shown_equivalence(
-    monkeypatch, units, env, asked, used
-):
-    monkeypatch.setenv(precision.BF16_UNITS_ENV, units)
-    assert precision.resolve(asked, env) == used
-
-
-def test_bad_precision_is_refused():
-    with pytest.raises(ValueError, match="fp16"):
-        precision.resolve("fp16", "cartpole")
 
 
 def test_precision_is_not_part_of_a_cells_identity_and_old_bf16_keys_still_match():
