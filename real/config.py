@@ -14,6 +14,8 @@ from typing import Literal
 
 Variant = Literal["real", "mean"]
 VARIANTS: tuple[str, ...] = ("real", "mean")
+# How a model fit orders its rows: a fresh permutation every epoch, or one per fit (the authors').
+Shuffle = Literal["epoch", "fit"]
 
 # Matrix-product precisions of the continuous model fit (real/models/precision.py), and what a
 # config may ask for: "auto" lets the machine running the cell choose (precision.resolve).
@@ -175,7 +177,7 @@ class FrozenLakeConfig:
     collect_one_less: bool = False
     # Model fit minibatch order: a fresh permutation per member every epoch ("epoch") or one per
     # member per fit, reused by every epoch ("fit").
-    model_shuffle: Literal["epoch", "fit"] = "epoch"
+    model_shuffle: Shuffle = "epoch"
     # Adversary bootstrap action a' in s': the main player's next action ("next_action") or a
     # separate ε-greedy draw made before the main table's update ("separate"; the action taken
     # next is drawn again after it).
@@ -280,7 +282,7 @@ class ContinuousConfig:
     model_fit_rows: Literal["buffer", "oldest"] = "buffer"
     # Fit minibatch order: a fresh permutation per member every epoch ("epoch") or one per member
     # per fit, reused by every epoch ("fit").
-    model_shuffle: Literal["epoch", "fit"] = "epoch"
+    model_shuffle: Shuffle = "epoch"
     # tanh on the policy's output: CartPole logits / Pendulum mean bounded to [-1, 1].
     policy_tanh: bool = False
     # Adversary REINFORCE signal: minus the main player's normalised advantage ("advantage") or

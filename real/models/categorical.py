@@ -26,12 +26,14 @@ of one size.
 from __future__ import annotations
 
 import math
+from typing import get_args
 
 import numpy as np
 import torch
 from numba import njit
 from torch.nn import functional as F
 
+from real.config import Shuffle
 from real.models.ensemble import EnsembleLinear, EnsembleMLP, bootstrap_indices
 
 
@@ -98,11 +100,11 @@ class CategoricalEnsemble:
         betas: tuple[float, float] = (0.9, 0.999),
         adam_eps: float = 1e-8,
         action_input: str = "onehot",
-        shuffle: str = "epoch",
+        shuffle: Shuffle = "epoch",
     ) -> None:
         if action_input not in ("onehot", "scalar"):
             raise ValueError(f"action_input must be onehot or scalar, got {action_input!r}")
-        if shuffle not in ("epoch", "fit"):
+        if shuffle not in get_args(Shuffle):
             raise ValueError(f"shuffle must be epoch or fit, got {shuffle!r}")
         self.n_states, self.n_actions, self.n_members = n_states, n_actions, n_members
         self.generator = generator

@@ -16,11 +16,12 @@ inputs (the targets stay z-scored).
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Literal
+from typing import get_args
 
 import torch
 from torch import nn
 
+from real.config import Shuffle
 from real.models.ensemble import EnsembleMLP, bootstrap_indices, l2_normalise
 from real.models.precision import Bf16Shadow, Precision
 
@@ -188,12 +189,15 @@ class ModelFitter:
         generator: torch.Generator,
         precision: Precision = "fp32",
         bootstrap: bool = False,
-        shuffle: Literal["epoch", "fit"] = "epoch",
+        shuffle: Shuffle = "epoch",
     ) -> None:
-        if precision not in ("fp32", "bf16"):
-            raise ValueError(f"precision must be 'fp32' or 'bf16', not {precision!r}")
-        if shuffle not in ("epoch", "fit"):
-            raise ValueError(f"shuffle must be 'epoch' or 'fit', not {shuffle!r}")
+        for name, value, allowed in (
+            ("precision", precision, get_args(Precision)),
+            ("shuffle", shuffle, get_args(Shuffle)),
+        ):
+            if value not in allowed:
+                options = " or ".join(map(repr, allowed))
+                raise ValueError(f"{name} must be {options}, not {value!r}")
         self.ensemble, self.reward = ensemble, reward
         self.shuffle = shuffle
         self.last_perm: torch.Tensor | None = None  # (E+1, N) order of the last fit's last epoch
