@@ -32,6 +32,14 @@ def test_auto_picks_bf16_only_with_native_units_and_shown_equivalence(
     assert precision.resolve(asked, env) == used
 
 
+def test_auto_reads_this_cpu_by_default(monkeypatch):
+    monkeypatch.delenv(precision.BF16_UNITS_ENV, raising=False)
+    monkeypatch.setattr(precision, "_cpu_flags", lambda: {"avx2", "avx512f", "amx_bf16"})
+    assert precision.resolve("auto", "cartpole") == "bf16"
+    monkeypatch.setattr(precision, "_cpu_flags", lambda: {"avx2"})
+    assert precision.resolve("auto", "cartpole") == "fp32"
+
+
 def test_bad_precision_is_refused_with_the_choices():
     msg = r"^precision must be one of auto, fp32, bf16, got 'fp16'$"
     with pytest.raises(ValueError, match=msg):
@@ -57,7 +65,12 @@ def test_cpu_kind_names_what_the_flags_have(monkeypatch, flags, kind):
 
 def test_cpu_flags_are_read_from_the_flags_line(monkeypatch):
     text = "processor\t: 0\nmodel name\t: X: Y\nflags\t\t: fpu sse2 avx2\nbugs\t\t: spectre\n"
-    monkeypatch.setattr(precision, "open", lambda *_: io.StringIO(text), raising=False)
+
+    def cpuinfo(path):
+        assert path == "/proc/cpuinfo"
+        return io.StringIO(text)
+
+    monkeypatch.setattr(precision, "open", cpuinfo, raising=False)
     assert precision._cpu_flags() == {"fpu", "sse2", "avx2"}
 
 
@@ -109,6 +122,17 @@ def test_no_units_claimed_off_the_cpu_without_them(monkeypatch):
     assert precision.bf16_matmul_supported("meta") is False
     if not torch.cuda.is_available():
         assert precision.bf16_matmul_supported("cuda") is False
+
+
+@pytest.mark.parametrize(
+    ("available", "bf16", "native"),
+    [(True, True, True), (True, False, False), (False, True, False)],
+)
+def test_a_gpu_has_units_when_torch_says_so(monkeypatch, available, bf16, native):
+    monkeypatch.delenv(precision.BF16_UNITS_ENV, raising=False)
+    monkeypatch.setattr(precision.torch.cuda, "is_available", lambda: available)
+    monkeypatch.setattr(precision.torch.cuda, "is_bf16_supported", lambda *_, **__: bf16)
+    assert precision.bf16_matmul_supported("cuda") is native
 
 
 def _net() -> nn.Module:
@@ -172,3 +196,24 @@ def test_refresh_follows_the_masters_after_a_step():
 def test_bf16_slowdown_is_a_finite_positive_ratio():
     r = precision.bf16_slowdown(repeats=1)
     assert isinstance(r, float) and math.isfinite(r) and r > 0
+
+
+def test_bf16_slowdown_is_the_ratio_of_the_best_times_of_the_fit_shape(monkeypatch):
+    """On a fake clock where a bf16 product of the fit's shape takes 6 ms and an fp32 one 2 ms
+    (the first of each slower: the warm-up, left out), the slowdown is exactly 3."""
+    import time
+
+    clock = {"now": 100.0}
+    calls = {torch.bfloat16: 0, torch.float32: 0}
+
+    def bmm(a, b):
+        assert a.shape == (3, 200, 256) and b.shape == (3, 256, 256) and a.dtype == b.dtype
+        calls[a.dtype] += 1
+        step = 0.006 if a.dtype == torch.bfloat16 else 0.002
+        clock["now"] += step * (50 if calls[a.dtype] == 1 else 1)
+        return a
+
+    monkeypatch.setattr(precision.torch, "bmm", bmm)
+    monkeypatch.setattr(time, "perf_counter", lambda: clock["now"])
+    assert precision.bf16_slowdown() == pytest.approx(3.0, rel=1e-6)
+    assert calls == {torch.bfloat16: 9, torch.float32: 9}  # a warm-up and 8 timed, each
