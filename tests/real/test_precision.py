@@ -217,3 +217,8 @@ def test_bf16_slowdown_is_the_ratio_of_the_best_times_of_the_fit_shape(monkeypat
     monkeypatch.setattr(time, "perf_counter", lambda: clock["now"])
     assert precision.bf16_slowdown() == pytest.approx(3.0, rel=1e-6)
     assert calls == {torch.bfloat16: 9, torch.float32: 9}  # a warm-up and 8 timed, each
+
+
+def test_cpu_capability_is_torchs_dispatch_level():
+    cap = precision.cpu_capability()
+    assert cap == str(torch.backends.cpu.get_cpu_capability()) and cap != "None"
