@@ -37,8 +37,9 @@ bench: install
 # Mutation testing (docs/TESTING.md): mutmut mutates real/ and realctl/report/claims.py
 # ([tool.mutmut] in pyproject.toml) and runs the fast unit tests against each mutant, on
 # MUTANT_JOBS processes. MUTANTS picks the mutants by name pattern: by default the core modules
-# (planners, adversary, model_env, models, claims), the part meant to finish within about an
-# hour on 2 cores; `make mutants MUTANTS=` runs every mutant of real/ (several hours).
+# (planners, adversary, model_env, models, claims): 2834 mutants, 44 min on a fresh clone with
+# about one core of 2 free (docs/TESTING.md); `make mutants MUTANTS=` runs every mutant of
+# real/ (several hours).
 # The report (per-module kill rate, the survivors) goes to mutants/report.md.
 MUTANT_JOBS ?= 2
 CORE_MUTANTS := real.planners.* real.adversary.* real.model_env.* real.models.* realctl.report.claims.*
