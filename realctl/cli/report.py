@@ -511,6 +511,18 @@ def convergence(
         float,
         typer.Option("--max-slowdown", help="Median first reach over the reference's, at most."),
     ] = 1.5,
+    curve_max_drop: Annotated[
+        float | None,
+        typer.Option(
+            "--curve-max-drop",
+            help="Settled curve: last window at most this far below best (default: --max-drop).",
+            show_default=False,
+        ),
+    ] = None,
+    curves_settle: Annotated[
+        bool,
+        typer.Option("--curves-settle", help="The verdict also needs every curve settled."),
+    ] = False,
     out: OutOpt = None,
     tracking_uri: TrackingOpt = None,
     config: ConfigOpt = None,
@@ -520,7 +532,8 @@ def convergence(
     Per run: diverged, best and last window, collapsed, first iteration reaching --reach; then
     the verdict; then per curve (the mean over seeds, as the figures draw it) whether it settled.
     The defaults are the Pendulum rule; the CartPole check is --reach 475 --max-drop 50
-    --max-collapsed 0 --max-unreached 0. Writes <out>/convergence-<grid>.csv and
+    --max-collapsed 0 --max-unreached 0; fig5's bar is --curve-max-drop 100 (with
+    --curves-settle, part of the verdict). Writes <out>/convergence-<grid>.csv and
     convergence-<grid>-curves.csv.
     """
     from realctl.grid import GridError, load
@@ -534,6 +547,8 @@ def convergence(
             max_collapsed=max_collapsed,
             max_unreached=max_unreached,
             max_slowdown=max_slowdown,
+            curve_max_drop=curve_max_drop,
+            curves_settle=curves_settle,
         )
     except ValueError as exc:
         raise fail(f"error: realctl report convergence: {exc}") from None
@@ -562,7 +577,7 @@ def convergence(
     typer.echo(conv.curves_markdown(res.curves))
     settled = int(res.curves["settled"].sum())
     typer.echo(
-        f"curves settled (last window >= {reach:g}, within {max_drop:g} of the best): "
+        f"curves settled (last window >= {reach:g}, within {rule.curve_drop:g} of the best): "
         f"{settled} of {len(res.curves)}"
     )
     for warning in res.warnings:

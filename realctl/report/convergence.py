@@ -10,13 +10,15 @@ convergence`). Per run, over its eval/return points in step order:
   >= ``reach``; infinite if it never does, so it counts as later than any run that does.
 A verdict over the runs: no run diverges, at most ``max_collapsed`` collapse, at most
 ``max_unreached`` never reach (None: any number), and, given a reference's median first reach,
-the median is at most ``max_slowdown`` times it.
+the median is at most ``max_slowdown`` times it. With ``curves_settle``, also every curve (the
+mean over seeds, as the figures draw it) settles: its last window at least ``reach`` and at most
+``curve_max_drop`` (default ``max_drop``) below its best window, fig5's bar.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import pandas as pd
@@ -48,6 +50,12 @@ class Rule:
     max_collapsed: int = 1
     max_unreached: int | None = None
     max_slowdown: float = 1.5
+    curve_max_drop: float | None = None  # a curve's allowed drop; None: max_drop
+    curves_settle: bool = False  # the verdict also needs every curve settled
+
+    @property
+    def curve_drop(self) -> float:
+        return self.max_drop if self.curve_max_drop is None else self.curve_max_drop
 
     def __post_init__(self) -> None:
         if self.window < 1:
@@ -60,6 +68,8 @@ class Rule:
             raise ValueError(f"max unreached: must be >= 0, not {self.max_unreached}")
         if not self.max_slowdown > 0:
             raise ValueError(f"max slowdown: must be > 0, not {self.max_slowdown}")
+        if self.curve_max_drop is not None and not self.curve_max_drop >= 0:
+            raise ValueError(f"curve max drop: must be >= 0, not {self.curve_max_drop}")
 
 
 def score_run(values: np.ndarray, rule: Rule) -> dict:
@@ -125,9 +135,9 @@ CURVE_COLUMNS = (
 def curve_table(frame: pd.DataFrame, rule: Rule, metric: str = RETURN) -> pd.DataFrame:
     """One row per curve (`CURVE_COLUMNS`), over its mean over seeds as the curve figures draw
     it (`plots.aggregate`: a non-finite point is skipped). ``settled``: the last window is at
-    least ``rule.reach`` and no more than ``rule.max_drop`` below the best window (with
-    ``--reach -250 --max-drop 100``: every curve's last-10 mean >= -250 and within 100 of its
-    best window)."""
+    least ``rule.reach`` and no more than ``rule.curve_drop`` below the best window (with
+    ``--reach -250 --curve-max-drop 100``: every curve's last-10 mean >= -250 and within 100 of
+    its best window)."""
     from realctl.report.plots import aggregate
 
     agg = aggregate(frame, metric)
@@ -141,7 +151,7 @@ def curve_table(frame: pd.DataFrame, rule: Rule, metric: str = RETURN) -> pd.Dat
                 "best_window": s["best_window"],
                 "last_window": s["last_window"],
                 "drop": s["drop"],
-                "settled": bool(s["last_window"] >= rule.reach and s["drop"] <= rule.max_drop),
+                "settled": bool(s["last_window"] >= rule.reach and s["drop"] <= rule.curve_drop),
             }
         )
     return pd.DataFrame(rows, columns=list(CURVE_COLUMNS))
@@ -178,10 +188,18 @@ class Verdict:
         )
 
 
-def verdict(table: pd.DataFrame, rule: Rule, reference_median: float | None = None) -> Verdict:
-    """Apply ``rule`` to a `run_table`. ``reference_median``: candidate 0's median first reach."""
+def verdict(
+    table: pd.DataFrame,
+    rule: Rule,
+    reference_median: float | None = None,
+    curves: pd.DataFrame | None = None,
+) -> Verdict:
+    """Apply ``rule`` to a `run_table`. ``reference_median``: candidate 0's median first reach;
+    ``curves``: the `curve_table`, needed when ``rule.curves_settle``."""
     if table.empty:
         raise ValueError("no runs to score")
+    if rule.curves_settle and curves is None:
+        raise ValueError("curves_settle needs the curve table")
     first = table["first_reach"].to_numpy(dtype=float)
     median = float(np.median(first))
     diverged = int(table["diverged"].sum())
@@ -198,6 +216,10 @@ def verdict(table: pd.DataFrame, rule: Rule, reference_median: float | None = No
         reasons.append(
             f"median first reach {median:g} > {rule.max_slowdown:g} x {reference_median:g}"
         )
+    if rule.curves_settle:
+        unsettled = [str(label) for label in curves.loc[~curves["settled"], "label"]]
+        if unsettled:
+            reasons.append(f"curve(s) not settled: {', '.join(unsettled)}")
     return Verdict(
         runs=len(table),
         diverged=diverged,
@@ -265,7 +287,7 @@ def reference_median(tracking_uri: str, grid: str, profile: str, rule: Rule) -> 
     frame = col.collect_finished(tracking_uri, grid, profile, [RETURN])
     latest = latest_runs(col.run_records(tracking_uri, grid, profile))
     table = run_table(frame[frame["run_id"].isin(latest)], rule)
-    return verdict(table, rule).median_first_reach
+    return verdict(table, replace(rule, curves_settle=False)).median_first_reach
 
 
 def write_convergence(
@@ -295,7 +317,8 @@ def write_convergence(
     frame = data[grid].frame
     table = run_table(frame[frame["run_id"].isin(latest)], rule)
     ref = None if reference is None else reference_median(tracking_uri, grid, reference, rule)
-    result = verdict(table, rule, ref)
+    curves = curve_table(frame[frame["run_id"].isin(latest)], rule)
+    result = verdict(table, rule, ref, curves)
     warnings = []
     older = frame.loc[~frame["run_id"].isin(latest), "run_id"].nunique()
     if older:
@@ -310,7 +333,6 @@ def write_convergence(
             f"{grid}/{profile}: {len(table)} of {expected_runs} runs finished; "
             "the verdict is on part of the candidate"
         )
-    curves = curve_table(frame[frame["run_id"].isin(latest)], rule)
     out.mkdir(parents=True, exist_ok=True)
     paths = []
     for name, content in ((f"convergence-{grid}", table), (f"convergence-{grid}-curves", curves)):

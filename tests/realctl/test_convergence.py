@@ -87,11 +87,52 @@ def test_each_criterion_of_the_verdict_rejects_on_its_own():
     assert conv.verdict(_table([3, 5]), strict).accepted
 
 
+def test_curves_must_settle_when_the_rule_says_so():
+    curves = pd.DataFrame({"label": ["REAL ε=0", "Model-based baseline"], "settled": [False, True]})
+    runs = _table([10, 12])
+    assert conv.verdict(runs, conv.Rule(), curves=curves).accepted  # not asked: runs only
+    rule = conv.Rule(curves_settle=True, curve_max_drop=100)
+    v = conv.verdict(runs, rule, curves=curves)
+    assert not v.accepted and v.reasons == ["curve(s) not settled: REAL ε=0"]
+    assert conv.verdict(runs, rule, curves=curves.assign(settled=True)).accepted
+    with pytest.raises(ValueError, match="needs the curve table"):
+        conv.verdict(runs, rule)
+
+
+def test_a_curve_is_scored_by_its_own_drop_bound():
+    # Two seeds, 30 points: flat at -150 for 20, then the mean falls to -270 (a drop of 120),
+    # inside the runs' 150, outside fig5's 100 (and below the -250 reach).
+    frame = pd.DataFrame(
+        [
+            {
+                "run_id": f"r{seed}",
+                "variant": "real",
+                "eps": 0.0,
+                "seed": seed,
+                "step": t,
+                "metric": conv.RETURN,
+                "value": -150.0 if t < 20 else -270.0 + d,
+            }
+            for seed, d in ((0, 10.0), (1, -10.0))
+            for t in range(30)
+        ]
+    )
+    runs = conv.run_table(frame, conv.Rule())
+    assert list(runs["drop"]) == [110.0, 130.0] and not runs["collapsed"].any()
+    wide = conv.curve_table(frame, conv.Rule(reach=-300)).iloc[0]
+    assert wide["drop"] == pytest.approx(120.0) and wide["settled"]
+    tight = conv.curve_table(frame, conv.Rule(reach=-300, curve_max_drop=100)).iloc[0]
+    assert not tight["settled"]
+    assert conv.Rule(max_drop=50).curve_drop == 50 and conv.Rule(curve_max_drop=7).curve_drop == 7
+
+
 def test_bad_thresholds_are_errors_that_name_them():
     with pytest.raises(ValueError, match="window: must be >= 1"):
         conv.Rule(window=0)
     with pytest.raises(ValueError, match="max slowdown"):
         conv.Rule(max_slowdown=0)
+    with pytest.raises(ValueError, match="curve max drop: must be >= 0"):
+        conv.Rule(curve_max_drop=-1)
 
 
 def test_the_command_scores_every_run_of_the_grid_and_writes_the_table(store, tmp_path):
@@ -119,6 +160,11 @@ def test_the_command_scores_every_run_of_the_grid_and_writes_the_table(store, tm
     assert curves.loc["Model-based baseline", "last_window"] == pytest.approx(86.0)
     assert not curves.loc["Model-based baseline", "settled"]
     assert "curves settled (last window >= 100, within 150 of the best): 3 of 5" in res.output
+    # fig5's bar as part of the verdict: the unsettled curves reject it, named.
+    res = cli.invoke(app, [*args, "--curve-max-drop", "100", "--curves-settle"])
+    assert res.exit_code == 0, res.output
+    assert "rejected: curve(s) not settled: " in res.output and "Model-based baseline" in res.output
+    assert "within 100 of the best): 3 of 5" in res.output
 
 
 def test_the_command_fails_in_one_line_on_a_missing_profile_or_a_bad_threshold(store, tmp_path):
