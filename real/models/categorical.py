@@ -105,7 +105,7 @@ class CategoricalEnsemble:
         if action_input not in ("onehot", "scalar"):
             raise ValueError(f"action_input must be onehot or scalar, got {action_input!r}")
         if shuffle not in get_args(Shuffle):
-            raise ValueError(f"shuffle must be epoch or fit, got {shuffle!r}")
+            raise ValueError(f"shuffle must be {' or '.join(get_args(Shuffle))}, got {shuffle!r}")
         self.n_states, self.n_actions, self.n_members = n_states, n_actions, n_members
         self.generator = generator
         self.action_input, self.shuffle = action_input, shuffle
