@@ -32,7 +32,13 @@ from torch import nn
 from real.adversary import Adversary
 from real.config import ContinuousConfig
 from real.continuous_envs import evaluate, make_env, spec, to_env_action, to_model_action
-from real.diagnostics import continuous_picks_worst, ensemble_disagreement, subsample
+from real.diagnostics import (
+    continuous_picks_worst,
+    ensemble_disagreement,
+    member_values,
+    signal_share,
+    subsample,
+)
 from real.model_env import StartSampler, ensemble_step, imagine
 from real.models.deterministic import DeterministicEnsemble, ModelFitter, RewardNet
 from real.models.gaussian import GaussianEnsemble
@@ -238,7 +244,8 @@ def run_continuous(cfg: ContinuousConfig, sink: MetricsSink, rngs: Rngs) -> RunO
     loss in standardised units: MSE, Gaussian members' NLL), model/disagreement,
     ppo/policy_loss, ppo/value_loss, ppo/entropy, ppo/kl (approximate KL between the policy
     before and after the iteration's update), ppo/steps (its minibatch steps),
-    adversary/choice_k, adversary/loss and adversary/picks_worst(_random) ("real" only;
+    adversary/choice_k, adversary/loss, adversary/picks_worst(_random) and
+    adversary/signal_share ("real" only;
     real/diagnostics.py), time/<phase> (when cfg.log_timing). The first iteration where one of
     DIVERGENCE_KEYS is non-finite is logged and is the last: the returned `RunOutcome` says
     so. `cfg.precision` "auto" is
@@ -321,17 +328,17 @@ def run_continuous(cfg: ContinuousConfig, sink: MetricsSink, rngs: Rngs) -> RunO
                 for k, f in enumerate(im.member_fractions(cfg.n_members)):
                     metrics[f"adversary/choice_{k}"] = f
                 rows = subsample(n, DIAGNOSTIC_POINTS)
-                worst, worst_random = continuous_picks_worst(
-                    cfg.env,
-                    ensemble,
-                    ppo.value,
-                    adversary.probs,
-                    r.obs.reshape(n, -1)[rows],
-                    im.env_action.reshape(n, -1)[rows],
-                )
+                p_obs, p_act = r.obs.reshape(n, -1)[rows], im.env_action.reshape(n, -1)[rows]
+                values = member_values(cfg.env, ensemble, ppo.value, p_obs, p_act)
+                worst, worst_random = continuous_picks_worst(values, adversary.probs(p_obs, p_act))
                 if np.isfinite(worst):
                     metrics["adversary/picks_worst"] = worst
                     metrics["adversary/picks_worst_random"] = worst_random
+                # The scale the signal is normalised by (realctl) or carries (no baseline).
+                scale = ret if cfg.adversary_baseline == "none" else adv
+                share = signal_share(values, cfg.gamma, float(scale.std()))
+                if np.isfinite(share):
+                    metrics["adversary/signal_share"] = share
                 lap("adversary")
             returns = evaluate(cfg.env, sample_action, cfg.eval_episodes, rngs.env_seed(), dev)
             lap("eval")

@@ -26,10 +26,16 @@ Definitions (logged every iteration):
   ``adversary/picks_worst_random`` is the same rate for a uniformly random pick, computed the
   same way (1/N when one member is worst everywhere): the level an adversary without
   information reaches.
+- ``adversary/signal_share`` (continuous): at the same points, the std over members of
+  gamma * V(s'_k), the part of the main player's one-step target the pick can change, divided
+  by the std of the adversary's REINFORCE signal over the batch (`signal_share`). The signal
+  also carries the main player's sampled actions and the rest of the rollout; where the pick's
+  part is a small share of it, REINFORCE needs many samples to see which member hurts.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 
 import numpy as np
@@ -148,28 +154,54 @@ def subsample(n: int, max_points: int) -> slice:
 
 
 @torch.no_grad()
-def continuous_picks_worst(
+def member_values(
     env: str,
     ensemble,
     value_fn: Callable[[torch.Tensor], torch.Tensor],
-    adversary_probs_fn: Callable[[torch.Tensor, torch.Tensor], torch.Tensor],
     obs: torch.Tensor,
     act: torch.Tensor,
-) -> tuple[float, float]:
-    """CartPole/Pendulum (adversary/picks_worst, adversary/picks_worst_random).
+) -> np.ndarray:
+    """CartPole/Pendulum: the main player's value of each member's outcome, (P, E).
 
-    At each (obs, act) row ((P, o), (P, a) env actions), the member worst for the main player is
-    the one whose predicted next state (Gaussian members: its mean) `value_fn` ((K, o) -> (K,),
-    the critic) values lowest, a state the env's known termination function ends counting 0;
-    the adversary's pick is the most likely member of `adversary_probs_fn` ((P, o), (P, a) ->
-    (P, N)). The random reference is a uniform pick, computed the same way.
+    At each (obs, act) row ((P, o), (P, a) env actions), `value_fn` ((K, o) -> (K,), the critic)
+    of member k's predicted next state (Gaussian members: its mean); a state the env's known
+    termination function ends counts 0.
     """
     pred = ensemble.forward_all(obs, act)  # (E, P, o)
     e, p, o = pred.shape
     flat = pred.reshape(e * p, o)
     v = value_fn(flat).float()
     v = torch.where(termination(env, flat), torch.zeros_like(v), v)
-    values = v.reshape(e, p).T.cpu().numpy()  # (P, E)
-    greedy = greedy_pick_probs(adversary_probs_fn(obs, act).float().cpu().numpy())
-    uniform = np.full_like(greedy, 1.0 / e)
+    return v.reshape(e, p).T.cpu().numpy()
+
+
+def continuous_picks_worst(values: np.ndarray, adversary_probs) -> tuple[float, float]:
+    """CartPole/Pendulum (adversary/picks_worst, adversary/picks_worst_random).
+
+    values (P, E) from `member_values` (the worst member is the one valued lowest);
+    adversary_probs (P, E), the adversary's pick probabilities at the same rows (its pick is
+    the most likely member). The random reference is a uniform pick, computed the same way.
+    """
+    if isinstance(adversary_probs, torch.Tensor):
+        adversary_probs = adversary_probs.float().cpu().numpy()
+    greedy = greedy_pick_probs(adversary_probs)
+    uniform = np.full_like(greedy, 1.0 / greedy.shape[-1])
     return pick_worst_rate(greedy, values), pick_worst_rate(uniform, values)
+
+
+def signal_share(values: np.ndarray, gamma: float, signal_std: float) -> float:
+    """``adversary/signal_share``: how far the adversary's pick can move its own training signal.
+
+    values (P, E) from `member_values`; the pick changes the main player's one-step target
+    r + gamma * V(s') only through V(s') (the reward net reads (s, a)), so at a row the pick's
+    reach is the std over members (ddof 0) of gamma * V(s'_k). Returns its mean over rows
+    divided by signal_std, the std over the batch of what the adversary's REINFORCE negates
+    (in return units: the main advantage's std, which the signal is normalised by, or the
+    return-to-go's without a baseline). 0 means the pick cannot change the signal; a value
+    far below 1 means the signal is mostly the main player's own noise, which the pick does
+    not affect. NaN when signal_std is 0 or not finite.
+    """
+    if not (math.isfinite(signal_std) and signal_std > 0):
+        return float("nan")
+    spread = gamma * np.asarray(values, dtype=np.float64).std(-1)
+    return float(spread.mean() / signal_std)

@@ -65,6 +65,7 @@ CONTINUOUS_METRICS = (
 )
 # Logged by both families (real/diagnostics.py): disagreement always, the two rates REAL only.
 DIAGNOSTIC_METRICS = ("model/disagreement", "adversary/picks_worst", "adversary/picks_worst_random")
+SIGNAL_SHARE = "adversary/signal_share"  # continuous REAL only (real/diagnostics.py)
 CHOICE_METRIC = "adversary/choice_{}"  # .format(member)
 
 # Artifacts.

@@ -107,6 +107,9 @@ def test_diverse_members_through_the_cli(tmp_path):
             real = r.data.tags[schema.TAG_VARIANT] == "real"
             for key in schema.DIAGNOSTIC_METRICS if real else schema.DIAGNOSTIC_METRICS[:1]:
                 assert c.get_metric_history(r.info.run_id, key), (grid, key)
+            if grid != "frozenlake":
+                share = c.get_metric_history(r.info.run_id, schema.SIGNAL_SHARE)
+                assert bool(share) == real, grid
         out = tmp_path / "figs"
         res = cli.invoke(
             app,

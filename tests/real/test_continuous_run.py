@@ -1,6 +1,7 @@
 """run_continuous end to end at a tiny size, for both envs."""
 
 import io
+import math
 
 import pytest
 import torch
@@ -54,6 +55,9 @@ def test_tiny_run_logs_keys_and_a_loadable_policy(env: str) -> None:
     assert sink.curve("env/samples") == [200.0, 400.0]
     for key in ADVERSARY_KEYS:
         assert all(0.0 <= v <= 1.0 for v in sink.curve(key)), key
+    share = sink.metrics["adversary/signal_share"]
+    assert [s for s, _ in share] == [1, 2]
+    assert all(0.0 < v < math.inf for _, v in share)
     assert all(v > 0 for v in sink.curve("model/disagreement"))
     assert sink.iterations == [(0, 2), (1, 2), (2, 2)]
     for step in (1, 2):

@@ -119,7 +119,12 @@ def test_categorical_fit_uses_the_seeded_bootstrap() -> None:
 
 
 def test_continuous_diagnostics_on_a_real_ensemble() -> None:
-    from real.diagnostics import continuous_picks_worst, ensemble_disagreement, subsample
+    from real.diagnostics import (
+        continuous_picks_worst,
+        ensemble_disagreement,
+        member_values,
+        subsample,
+    )
     from real.models.deterministic import DeterministicEnsemble
     from real.models.gaussian import GaussianEnsemble
 
@@ -139,10 +144,11 @@ def test_continuous_diagnostics_on_a_real_ensemble() -> None:
         worst = (means**2).sum(-1).argmax(0)  # (P,)
         right = torch.nn.functional.one_hot(worst, 3).float()
         wrong = torch.nn.functional.one_hot((worst + 1) % 3, 3).float()
-        got = continuous_picks_worst("pendulum", ens, value, lambda o, a, p=right: p, obs, act)
-        assert got == (1.0, 1 / 3)
-        got = continuous_picks_worst("pendulum", ens, value, lambda o, a, p=wrong: p, obs, act)
-        assert got == (0.0, 1 / 3)
+        values = member_values("pendulum", ens, value, obs, act)
+        assert values.shape == (40, 3)
+        np.testing.assert_allclose(values, -(means**2).sum(-1).T.numpy(), rtol=1e-6)
+        assert continuous_picks_worst(values, right) == (1.0, 1 / 3)
+        assert continuous_picks_worst(values, wrong.numpy()) == (0.0, 1 / 3)
     # CartPole: a predicted state past the known termination counts 0, below any positive value.
     from real.continuous_envs import termination
 
@@ -154,10 +160,23 @@ def test_continuous_diagnostics_on_a_real_ensemble() -> None:
     mixed = ends.any(1) & ~ends.all(1)
     assert mixed.sum() > 10  # the case is exercised
     first_end = torch.nn.functional.one_hot(ends.float().argmax(1), 3).float()
-    worst, rand = continuous_picks_worst(
-        "cartpole", ens, lambda s: torch.ones(s.shape[0]), lambda o, a: first_end, obs4, act4
-    )
+    values = member_values("cartpole", ens, lambda s: torch.ones(s.shape[0]), obs4, act4)
+    np.testing.assert_array_equal(values, np.where(ends.numpy(), 0.0, 1.0))
+    worst, rand = continuous_picks_worst(values, first_end)
     assert worst == 1.0
     assert math.isclose(rand, float((ends[mixed].double().sum(1) / 3).mean()))
     assert subsample(20000, 2000) == slice(None, None, 10)
     assert subsample(100, 2000) == slice(None, None, 1)
+
+
+def test_signal_share_is_the_picks_reach_over_the_signals_std() -> None:
+    from real.diagnostics import signal_share
+
+    # Row 0: members' values 0 and 2 (std 1); row 1: tied (std 0). gamma 0.5 -> reach 0.5, 0.
+    values = np.array([[0.0, 2.0], [1.0, 1.0]])
+    assert signal_share(values, 0.5, 0.5) == 0.5  # mean reach 0.25 over a signal std of 0.5
+    assert signal_share(values, 1.0, 0.5) == 1.0
+    assert signal_share(values[1:], 0.99, 3.0) == 0.0  # tied members: the pick moves nothing
+    assert signal_share(np.array([[0.0, 3.0, 6.0]]), 1.0, 1.0) == np.std([0.0, 3.0, 6.0])
+    for bad in (0.0, float("nan"), float("inf")):
+        assert math.isnan(signal_share(values, 0.5, bad))
