@@ -53,7 +53,8 @@ DISAGREEMENT = "model/disagreement"
 PICKS_WORST = "adversary/picks_worst"
 PICKS_WORST_RANDOM = "adversary/picks_worst_random"
 LEVERAGE = "adversary/leverage"  # derived per (run, step): picks_worst - picks_worst_random
-ADVERSARY_METRICS = (DISAGREEMENT, PICKS_WORST, PICKS_WORST_RANDOM)
+SIGNAL_SHARE = "adversary/signal_share"  # continuous REAL runs from 2026-12-18 on
+ADVERSARY_METRICS = (DISAGREEMENT, PICKS_WORST, PICKS_WORST_RANDOM, SIGNAL_SHARE)
 ADVERSARY_COLUMNS = (
     "panel",
     "variant",
@@ -485,7 +486,9 @@ def adversary(
     is the member worst for the main player (solid), and a random pick's rate (dashed), per
     REAL instance; panel b: the members' disagreement per instance, the baseline included;
     panel c: leverage (picks_worst - random) against disagreement, one point per (instance,
-    step), seed means; the legend gives Pearson's r over the (run, step) points.
+    step), seed means; the legend gives Pearson's r over the (run, step) points. Panel d, where
+    runs logged ``adversary/signal_share`` (continuous REAL): how far the pick can move the
+    adversary's own training signal, per REAL instance.
 
     CSV layout `ADVERSARY_COLUMNS`: ``panel, variant, eps, label, metric, step, mean, lo, hi,
     n_seeds, x``; x is the mean disagreement at that step in panel c, empty elsewhere.
@@ -496,8 +499,10 @@ def adversary(
     adv_curves = [c for c in curves_in(df[df["metric"] == PICKS_WORST]) if c != BASELINE]
     env = str(df["env"].iloc[0]) if len(df) else ""
     xlabel = "real env samples" if env == "frozenlake" else "iteration"
-    fig = Figure(figsize=(15, 4.2), layout="constrained")
-    ax_a, ax_b, ax_c = fig.subplots(1, 3)
+    share = df[df["metric"] == SIGNAL_SHARE]
+    n_panels = 4 if len(share) else 3
+    fig = Figure(figsize=(5 * n_panels, 4.2), layout="constrained")
+    ax_a, ax_b, ax_c, *ax_d = fig.subplots(1, n_panels)
     parts = []
 
     agg_w = aggregate(df, PICKS_WORST, band, curves=adv_curves)
@@ -558,6 +563,16 @@ def adversary(
         ax_c.legend(frameon=False, fontsize="small")
     style_ax(ax_c)
     parts.append(agg_l.assign(panel="c", metric=LEVERAGE))
+    if ax_d:
+        agg_s = aggregate(share, SIGNAL_SHARE, band, curves=adv_curves)
+        plot_curves(
+            ax_d[0],
+            agg_s,
+            xlabel=xlabel,
+            ylabel="pick's reach in signal stds",
+            title="(d) what the pick can move",
+        )
+        parts.append(agg_s.assign(panel="d", metric=SIGNAL_SHARE))
     name = title or ENV_TITLES.get(env_family(env), env or "all envs")
     fig.suptitle(f"{name}: what the adversary does (band: {band})")
     data = pd.concat([p for p in parts if not p.empty], ignore_index=True)

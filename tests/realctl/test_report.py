@@ -517,6 +517,35 @@ def test_adversary_figure_titles_the_env_and_labels_its_axes_in_words():
     assert labels and not [lb for lb in labels if "picks_worst" in lb or "/" in lb], labels
 
 
+def test_adversary_figure_draws_the_signal_share_where_runs_logged_it():
+    rows = []
+    for variant, eps in (("real", 0.0), ("mean", np.nan)):
+        for seed in range(2):
+            for step in range(1, 4):
+                metrics = {figures.DISAGREEMENT: 0.01 * step}
+                if variant == "real":
+                    metrics |= {
+                        figures.PICKS_WORST: 0.3,
+                        figures.PICKS_WORST_RANDOM: 0.33,
+                        figures.SIGNAL_SHARE: 0.01 * step + 0.002 * seed,
+                    }
+                for metric, value in metrics.items():
+                    rows.append(
+                        {"grid": "pendulum", "profile": "paper", "status": "FINISHED",
+                         "env": "pendulum", "variant": variant, "eps": eps, "seed": seed,
+                         "metric": metric, "step": step, "value": value,
+                         "run_id": f"{variant}{seed}"}
+                    )  # fmt: skip
+    df = pd.DataFrame(rows)
+    res = figures.adversary(df)
+    assert len(res.figure.axes) == 4
+    d = res.data[res.data["panel"] == "d"]
+    assert set(d["metric"]) == {figures.SIGNAL_SHARE} and set(d["variant"]) == {"real"}
+    np.testing.assert_allclose(d.sort_values("step")["mean"], [0.011, 0.021, 0.031])
+    older = figures.adversary(df[df["metric"] != figures.SIGNAL_SHARE])  # runs from before it
+    assert len(older.figure.axes) == 3 and "d" not in set(older.data["panel"])
+
+
 def _with_samples(df: pd.DataFrame, per_iter: dict[str, int]) -> pd.DataFrame:
     """`df` plus an env/samples row per (run, step): step * per_iter[run_id]."""
     rows = df.drop_duplicates(["run_id", "step"]).copy()
