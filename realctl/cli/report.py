@@ -246,7 +246,8 @@ def adversary(
     tracking_uri: TrackingOpt = None,
     config: ConfigOpt = None,
 ) -> None:
-    """What the adversary does: picks_worst vs a random pick, disagreement, and the two together.
+    """What the adversary does: picks_worst vs a random pick, disagreement, the two together, and
+    (continuous runs that logged it) the share of its signal the pick can move.
 
     Writes adversary_<grid>.<format>/.csv/.provenance.json; needs runs that logged
     model/disagreement and adversary/picks_worst (real/diagnostics.py).
