@@ -149,6 +149,12 @@ def adversary_signal(cfg: ContinuousConfig, adv: torch.Tensor, ret: torch.Tensor
     return (adv - adv.mean()) / (adv.std() + 1e-8)
 
 
+def adversary_signal_scale(cfg: ContinuousConfig, adv: torch.Tensor, ret: torch.Tensor) -> float:
+    """The std, in return units, of what `adversary_signal` passes on: the advantage's (which it
+    is normalised by) or, without a baseline, the return-to-go's (adversary/signal_share)."""
+    return float((ret if cfg.adversary_baseline == "none" else adv).std())
+
+
 def build_agent(
     cfg: ContinuousConfig,
     gen: torch.Generator,
@@ -334,9 +340,8 @@ def run_continuous(cfg: ContinuousConfig, sink: MetricsSink, rngs: Rngs) -> RunO
                 if np.isfinite(worst):
                     metrics["adversary/picks_worst"] = worst
                     metrics["adversary/picks_worst_random"] = worst_random
-                # The scale the signal is normalised by (realctl) or carries (no baseline).
-                scale = ret if cfg.adversary_baseline == "none" else adv
-                share = signal_share(values, cfg.gamma, float(scale.std()))
+                scale = adversary_signal_scale(cfg, adv, ret)
+                share = signal_share(values, cfg.gamma, scale)
                 if np.isfinite(share):
                     metrics["adversary/signal_share"] = share
                 lap("adversary")

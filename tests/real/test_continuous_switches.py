@@ -14,6 +14,7 @@ from real.config import ConfigError, ContinuousConfig
 from real.continuous import (
     _Buffer,
     adversary_signal,
+    adversary_signal_scale,
     build_agent,
     fit_rows,
     run_continuous,
@@ -249,6 +250,10 @@ def test_adversary_signal_without_baseline_is_the_raw_return() -> None:
     base = adversary_signal(ContinuousConfig(), adv, ret)
     assert torch.allclose(base, (adv - adv.mean()) / adv.std(), atol=1e-6)
     assert torch.equal(adversary_signal(ContinuousConfig(adversary_baseline="none"), adv, ret), ret)
+    # signal_share's denominator: the std of what the signal is made of, in return units
+    assert adversary_signal_scale(ContinuousConfig(), adv, ret) == float(adv.std())
+    none = ContinuousConfig(adversary_baseline="none")
+    assert adversary_signal_scale(none, adv, ret) == float(ret.std())
 
 
 def test_adversary_without_baseline_pushes_every_chosen_member_down() -> None:

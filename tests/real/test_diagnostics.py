@@ -170,7 +170,7 @@ def test_continuous_diagnostics_on_a_real_ensemble() -> None:
 
 
 def test_signal_share_is_the_picks_reach_over_the_signals_std() -> None:
-    from real.diagnostics import signal_share
+    from real.diagnostics import continuous_picks_worst, signal_share
 
     # Row 0: members' values 0 and 2 (std 1); row 1: tied (std 0). gamma 0.5 -> reach 0.5, 0.
     values = np.array([[0.0, 2.0], [1.0, 1.0]])
@@ -178,5 +178,7 @@ def test_signal_share_is_the_picks_reach_over_the_signals_std() -> None:
     assert signal_share(values, 1.0, 0.5) == 1.0
     assert signal_share(values[1:], 0.99, 3.0) == 0.0  # tied members: the pick moves nothing
     assert signal_share(np.array([[0.0, 3.0, 6.0]]), 1.0, 1.0) == np.std([0.0, 3.0, 6.0])
+    # Two members: a random pick hits the worst half the time.
+    assert continuous_picks_worst(np.array([[0.0, 1.0]]), np.array([[1.0, 0.0]])) == (1.0, 0.5)
     for bad in (0.0, float("nan"), float("inf")):
         assert math.isnan(signal_share(values, 0.5, bad))
