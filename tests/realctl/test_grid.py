@@ -205,7 +205,8 @@ def test_added_fields_at_their_neutral_value_keep_the_cell_hash():
 
     exps = load(ROOT / "experiments.toml")
     for (grid, name), key in PINNED_KEYS.items():
-        cell = next(c for c in exps.cells(grid, "paper") if c.name == name)
+        # paper_v1: the schema-1 settings (paper's Pendulum rate is not an added field).
+        cell = next(c for c in exps.cells(grid, "paper_v1") if c.name == name)
         fam = _family(cell.env)
         names = {f.name for f in dataclasses.fields(cell.config)}
         # Every field is from schema 1, registered with its neutral value, or an execution
@@ -217,10 +218,14 @@ def test_added_fields_at_their_neutral_value_keep_the_cell_hash():
         assert dataclasses.replace(cell, config=neutral).key == key, grid
 
 
-# The grids whose paper and quick profiles take the pre-registered PPO test's winner
-# (docs/REPRODUCTION.md); paper_v1 and quick_v1 are those profiles without it.
-PPO_WINNER = {"ppo_max_grad_norm": 0.5, "ppo_target_kl": 0.02}
-PPO_WINNER_GRIDS = ("cartpole", "pendulum")
+# What the paper and quick profiles change against paper_v1 / quick_v1, per grid: the winners
+# of the pre-registered PPO tests (docs/REPRODUCTION.md), and each field's value in the v1
+# profiles (the thesis's: no clip, no early stop, its rate).
+PPO_WINNER = {
+    "cartpole": {"ppo_max_grad_norm": 0.5, "ppo_target_kl": 0.02},
+    "pendulum": {"ppo_max_grad_norm": 0.5, "ppo_target_kl": 0.02, "ppo_lr": 1e-3},
+}
+PPO_V1 = {"ppo_max_grad_norm": None, "ppo_target_kl": None, "ppo_lr": 5e-3}
 
 
 @pytest.mark.parametrize("profile", ["paper", "quick"])
@@ -232,14 +237,36 @@ def test_the_v1_profiles_differ_from_paper_and_quick_only_by_the_ppo_winner(prof
         new = {c.name: c for c in exps.cells(grid, profile)}
         old = {c.name: c for c in exps.cells(grid, f"{profile}_v1")}
         assert new.keys() == old.keys(), grid
-        want = PPO_WINNER if grid in PPO_WINNER_GRIDS else {}
+        want = PPO_WINNER.get(grid, {})
         for name, cell in new.items():
             fields = [f.name for f in dataclasses.fields(cell.config)]
             a, b = cell.config, old[name].config
             diff = {f: getattr(a, f) for f in fields if getattr(a, f) != getattr(b, f)}
             assert diff == want, name
-            assert all(getattr(b, f) is None for f in want), name  # v1: the thesis's (none)
+            assert all(getattr(b, f) == PPO_V1[f] for f in want), name
             assert (cell.key == old[name].key) == (not want), name
+
+
+def test_paper_c3_is_paper_at_the_first_tests_winner_and_keeps_its_runs_keys():
+    """paper_c3 names the Pendulum paper runs made under candidate 3 (amendment 2's "Why"):
+    the paper profile at the thesis's rate, with the keys those runs were stored under."""
+    import dataclasses
+
+    exps = load(ROOT / "experiments.toml")
+    for grid in ("frozenlake", "cartpole", "pendulum"):
+        new = {c.name: c for c in exps.cells(grid, "paper")}
+        old = {c.name: c for c in exps.cells(grid, "paper_c3")}
+        assert new.keys() == old.keys(), grid
+        for name, cell in new.items():
+            a, b = cell.config, old[name].config
+            fields = [f.name for f in dataclasses.fields(a)]
+            diff = {
+                f: (getattr(a, f), getattr(b, f)) for f in fields if getattr(a, f) != getattr(b, f)
+            }
+            assert diff == ({"ppo_lr": (1e-3, 5e-3)} if grid == "pendulum" else {}), name
+    keys = {c.name: c.key for c in exps.cells("pendulum", "paper_c3")}
+    assert keys["pendulum-real-eps0-s0"] == "4c5224f901da4e15"
+    assert keys["pendulum-mean-s0"] == "54ce5517cff6ae62"
 
 
 def test_an_added_field_off_its_neutral_value_changes_the_hash(monkeypatch):
