@@ -222,7 +222,7 @@ def test_added_fields_at_their_neutral_value_keep_the_cell_hash():
 # of the pre-registered PPO tests (docs/REPRODUCTION.md), and each field's value in the v1
 # profiles (the thesis's: no clip, no early stop, its rate).
 PPO_WINNER = {
-    "cartpole": {"ppo_max_grad_norm": 0.5, "ppo_target_kl": 0.02},
+    "cartpole": {"ppo_max_grad_norm": 0.5, "ppo_target_kl": 0.02, "ppo_lr": 1e-3},
     "pendulum": {"ppo_max_grad_norm": 0.5, "ppo_target_kl": 0.02, "ppo_lr": 1e-3},
 }
 PPO_V1 = {"ppo_max_grad_norm": None, "ppo_target_kl": None, "ppo_lr": 5e-3}
@@ -263,7 +263,7 @@ def test_paper_c3_is_paper_at_the_first_tests_winner_and_keeps_its_runs_keys():
             diff = {
                 f: (getattr(a, f), getattr(b, f)) for f in fields if getattr(a, f) != getattr(b, f)
             }
-            assert diff == ({"ppo_lr": (1e-3, 5e-3)} if grid == "pendulum" else {}), name
+            assert diff == ({"ppo_lr": (1e-3, 5e-3)} if grid != "frozenlake" else {}), name
     keys = {c.name: c.key for c in exps.cells("pendulum", "paper_c3")}
     assert keys["pendulum-real-eps0-s0"] == "4c5224f901da4e15"
     assert keys["pendulum-mean-s0"] == "54ce5517cff6ae62"
