@@ -205,7 +205,7 @@ def test_added_fields_at_their_neutral_value_keep_the_cell_hash():
 
     exps = load(ROOT / "experiments.toml")
     for (grid, name), key in PINNED_KEYS.items():
-        # paper_v1: the schema-1 settings (paper's Pendulum rate is not an added field).
+        # paper_v1: the schema-1 settings (paper's PPO rate is not an added field).
         cell = next(c for c in exps.cells(grid, "paper_v1") if c.name == name)
         fam = _family(cell.env)
         names = {f.name for f in dataclasses.fields(cell.config)}
@@ -218,13 +218,11 @@ def test_added_fields_at_their_neutral_value_keep_the_cell_hash():
         assert dataclasses.replace(cell, config=neutral).key == key, grid
 
 
-# What the paper and quick profiles change against paper_v1 / quick_v1, per grid: the winners
-# of the pre-registered PPO tests (docs/REPRODUCTION.md), and each field's value in the v1
-# profiles (the thesis's: no clip, no early stop, its rate).
-PPO_WINNER = {
-    "cartpole": {"ppo_max_grad_norm": 0.5, "ppo_target_kl": 0.02, "ppo_lr": 1e-3},
-    "pendulum": {"ppo_max_grad_norm": 0.5, "ppo_target_kl": 0.02, "ppo_lr": 1e-3},
-}
+# What the paper and quick profiles of PPO_WINNER_GRIDS change against paper_v1 / quick_v1:
+# the winners of the pre-registered PPO test and its amendment 2 (docs/REPRODUCTION.md), and
+# each field's value in the v1 profiles (the thesis's: no clip, no early stop, its rate).
+PPO_WINNER = {"ppo_max_grad_norm": 0.5, "ppo_target_kl": 0.02, "ppo_lr": 1e-3}
+PPO_WINNER_GRIDS = ("cartpole", "pendulum")
 PPO_V1 = {"ppo_max_grad_norm": None, "ppo_target_kl": None, "ppo_lr": 5e-3}
 
 
@@ -237,7 +235,7 @@ def test_the_v1_profiles_differ_from_paper_and_quick_only_by_the_ppo_winner(prof
         new = {c.name: c for c in exps.cells(grid, profile)}
         old = {c.name: c for c in exps.cells(grid, f"{profile}_v1")}
         assert new.keys() == old.keys(), grid
-        want = PPO_WINNER.get(grid, {})
+        want = PPO_WINNER if grid in PPO_WINNER_GRIDS else {}
         for name, cell in new.items():
             fields = [f.name for f in dataclasses.fields(cell.config)]
             a, b = cell.config, old[name].config
