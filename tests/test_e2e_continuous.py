@@ -118,3 +118,30 @@ def test_diverse_members_through_the_cli(tmp_path):
         )
         assert res.exit_code == 0, res.output
         assert (out / f"adversary_{grid}.png").stat().st_size > 1000
+
+
+def test_a_bundle_carries_finished_cells_and_policies_to_a_new_store(cont_store):
+    """What one machine finished, another resumes from: `run` finds nothing left to do, and the
+    policies a robustness pass loads arrive byte for byte."""
+    folder, uri = cont_store
+    out = folder / "pendulum.tar.gz"
+    args = ["--grid", "pendulum", "--profile", "smoke"]
+    res = cli.invoke(app, ["bundle", *args, "--tracking-uri", uri, "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    target = f"sqlite:///{folder / 'elsewhere' / 'mlflow.db'}"
+    res = cli.invoke(app, ["import", str(out), "--tracking-uri", target])
+    assert res.exit_code == 0 and "imported 10 runs, skipped 0" in res.output, res.output
+    res = cli.invoke(app, ["run", *args, "--tracking-uri", target, "--dry-run"])
+    assert res.exit_code == 0 and "0 of 10 cells would run" in res.output, res.output
+    src, dst = store.client(uri), store.client(target)
+    name = schema.experiment_name("pendulum", "smoke")
+    by_cell = [
+        {r.data.tags[schema.TAG_CELL]: r for r in store.search_cell_runs(c, exp.experiment_id)}
+        for c, exp in ((c, c.get_experiment_by_name(name)) for c in (src, dst))
+    ]
+    assert set(by_cell[0]) == set(by_cell[1])
+    for cell, old in by_cell[0].items():
+        a = src.download_artifacts(old.info.run_id, schema.CONTINUOUS_ARTIFACT, str(folder / "a"))
+        new = by_cell[1][cell].info.run_id
+        b = dst.download_artifacts(new, schema.CONTINUOUS_ARTIFACT, str(folder / "b"))
+        assert Path(a).read_bytes() == Path(b).read_bytes()

@@ -7,7 +7,7 @@ from typing import Annotated
 import typer
 from typer.core import TyperGroup
 
-from realctl.cli import export, report, reproduce, robustness, run, status, ui
+from realctl.cli import bundle, export, report, reproduce, robustness, run, status, ui
 from realctl.cli.common import usage_line
 from realctl.version import code_version
 
@@ -78,6 +78,8 @@ app.command("run")(run.run)
 app.command("status")(status.status)
 app.add_typer(report.app, name="report")
 app.command("export")(export.export)
+app.command("bundle")(bundle.bundle)
+app.command("import")(bundle.import_)
 app.command("ui")(ui.ui)
 app.command("reproduce")(reproduce.reproduce)
 app.command("robustness")(robustness.robustness)

@@ -307,26 +307,37 @@ def fig3(
     _echo_written(written)
 
 
+# Options shared by the commands that test claims (ablation, claims, summary, all).
+ResamplesOpt = Annotated[
+    int | None, typer.Option("--resamples", help="Bootstrap resamples (default 10000).")
+]
+RngSeedOpt = Annotated[
+    int | None, typer.Option("--rng-seed", help="Seed of the bootstrap RNG (default 0).")
+]
+EarlyOpt = Annotated[
+    float | None,
+    typer.Option("--early-fraction", help="'Early' = this leading fraction of points (0.25)."),
+]
+MinSeedsOpt = Annotated[
+    int | None,
+    typer.Option("--min-seeds", help="Fewest seeds per curve for a verdict (default 5)."),
+]
+MarginOpt = Annotated[
+    float | None,
+    typer.Option("--margin", help="Equivalence margin for 'same pace', cosine units (0.05)."),
+]
+
+
 @app.command("ablation")
 def ablation(
     grid: GridOpt = "frozenlake_ablation",
     profile: ProfileOpt = None,
     out: OutOpt = None,
     fmt: FormatOpt = Format.png,
-    resamples: Annotated[
-        int | None, typer.Option("--resamples", help="Bootstrap resamples (default 10000).")
-    ] = None,
-    rng_seed: Annotated[
-        int | None, typer.Option("--rng-seed", help="Seed of the bootstrap RNG (default 0).")
-    ] = None,
-    early_fraction: Annotated[
-        float | None,
-        typer.Option("--early-fraction", help="'Early' = this leading fraction of points (0.25)."),
-    ] = None,
-    min_seeds: Annotated[
-        int | None,
-        typer.Option("--min-seeds", help="Fewest seeds per curve for a verdict (default 5)."),
-    ] = None,
+    resamples: ResamplesOpt = None,
+    rng_seed: RngSeedOpt = None,
+    early_fraction: EarlyOpt = None,
+    min_seeds: MinSeedsOpt = None,
     tracking_uri: TrackingOpt = None,
     config: ConfigOpt = None,
 ) -> None:
@@ -364,26 +375,6 @@ def ablation(
 
 
 # ------------------------------------------------------------------ claims, summary, all
-
-
-ResamplesOpt = Annotated[
-    int | None, typer.Option("--resamples", help="Bootstrap resamples (default 10000).")
-]
-RngSeedOpt = Annotated[
-    int | None, typer.Option("--rng-seed", help="Seed of the bootstrap RNG (default 0).")
-]
-EarlyOpt = Annotated[
-    float | None,
-    typer.Option("--early-fraction", help="'Early' = this leading fraction of points (0.25)."),
-]
-MinSeedsOpt = Annotated[
-    int | None,
-    typer.Option("--min-seeds", help="Fewest seeds per curve for a verdict (default 5)."),
-]
-MarginOpt = Annotated[
-    float | None,
-    typer.Option("--margin", help="Equivalence margin for 'same pace', cosine units (0.05)."),
-]
 
 
 def _settings(resamples, rng_seed, early_fraction, margin, min_seeds=None):

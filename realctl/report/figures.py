@@ -43,6 +43,7 @@ from realctl.report.plots import (
     plot_transition_probs,
     style_ax,
 )
+from realctl.schema import SIGNAL_SHARE  # continuous REAL runs from 2026-12-18 on
 
 PAPER_EPS = (0.0, 0.3, 0.6, 0.9)
 BASELINE: Curve = ("mean", None)
@@ -53,7 +54,6 @@ DISAGREEMENT = "model/disagreement"
 PICKS_WORST = "adversary/picks_worst"
 PICKS_WORST_RANDOM = "adversary/picks_worst_random"
 LEVERAGE = "adversary/leverage"  # derived per (run, step): picks_worst - picks_worst_random
-SIGNAL_SHARE = "adversary/signal_share"  # continuous REAL runs from 2026-12-18 on
 ADVERSARY_METRICS = (DISAGREEMENT, PICKS_WORST, PICKS_WORST_RANDOM, SIGNAL_SHARE)
 ADVERSARY_COLUMNS = (
     "panel",
