@@ -17,6 +17,11 @@ Only FINISHED runs travel (diverged runs are FINISHED): a failed or killed attem
 resume anyway. On import a run is skipped when the store already has a FINISHED run of the same
 cell (``realctl.cell``), as `realctl run` would skip it; an imported run records its origin
 run's id in ``realctl.imported_from``.
+
+``models=False`` leaves the final dynamics ensemble (``models`` in a CartPole/Pendulum run's
+``policy.pt``, ~1.6 MB of its ~1.7 MB at 3x256 members) out of the bundle: the robustness pass and
+every report need only the policy. Such a bundle says so in ``bundle.json`` and on each run
+(``realctl.models_left_out``); FrozenLake's artifacts are small and always travel whole.
 """
 
 from __future__ import annotations
@@ -36,6 +41,8 @@ from realctl import schema, store
 FORMAT = "realctl-bundle/1"
 # On an imported run: the id of the run it was first run as (kept through later imports).
 TAG_IMPORTED_FROM = "realctl.imported_from"
+# On a run whose ensemble a bundle left out (``models=False``).
+TAG_MODELS_LEFT_OUT = "realctl.models_left_out"
 # MLflow sets these itself on every run it creates; copying them would only duplicate them.
 _OWN_TAGS = ("mlflow.runName",)
 
@@ -95,11 +102,16 @@ def _run_record(c, run) -> tuple[dict[str, Any], int]:
 
 
 def write_bundle(
-    uri: str, grid: str, profile: str, out: Path, seeds: tuple[int, ...] | None = None
+    uri: str,
+    grid: str,
+    profile: str,
+    out: Path,
+    seeds: tuple[int, ...] | None = None,
+    models: bool = True,
 ) -> BundleSummary:
     """Write every FINISHED run of experiment ``<grid>/<profile>`` at `uri` to `out` (only
     those of `seeds` when given: bundles import side by side, so each batch of seeds can be
-    its own file that never changes)."""
+    its own file that never changes); ``models=False`` leaves the dynamics ensembles out."""
     c = store.client(uri)
     name = schema.experiment_name(grid, profile)
     exp_id = store.experiment_id(c, name)
@@ -118,7 +130,7 @@ def write_bundle(
     out.parent.mkdir(parents=True, exist_ok=True)
     partial = out.with_name(out.name + ".partial")
     try:
-        n_art, n_points = _write_tar(c, name, grid, profile, runs, partial)
+        n_art, n_points = _write_tar(c, name, grid, profile, runs, partial, models)
     except BaseException:
         partial.unlink(missing_ok=True)
         raise
@@ -126,7 +138,20 @@ def write_bundle(
     return BundleSummary(runs=len(runs), artifacts=n_art, points=n_points)
 
 
-def _write_tar(c, name: str, grid: str, profile: str, runs: list, partial: Path) -> tuple[int, int]:
+def _without_models(data: bytes) -> bytes:
+    """A ``policy.pt`` without its ensemble (torch.save writes equal bytes for equal states)."""
+    import torch
+
+    state = torch.load(io.BytesIO(data), weights_only=True)
+    state.pop("models", None)
+    bio = io.BytesIO()
+    torch.save(state, bio)
+    return bio.getvalue()
+
+
+def _write_tar(
+    c, name: str, grid: str, profile: str, runs: list, partial: Path, models: bool
+) -> tuple[int, int]:
     n_art = n_points = 0
     # gzip's own header carries a time and a name: both fixed, so equal runs give equal bytes.
     with (
@@ -141,18 +166,26 @@ def _write_tar(c, name: str, grid: str, profile: str, runs: list, partial: Path)
             "profile": profile,
             "runs": [r.info.run_id for r in runs],
         }
+        if not models:
+            manifest["models"] = False
         _add(tar, "bundle.json", _dump(manifest))
         for run in runs:
             rid = run.info.run_id
             record, points = _run_record(c, run)
             n_points += points
-            _add(tar, f"runs/{rid}/run.json", _dump(record))
+            arts: list[tuple[str, bytes]] = []
             with tempfile.TemporaryDirectory() as tmp:
                 root = Path(c.download_artifacts(rid, "", dst_path=tmp))
                 for path in sorted(p for p in root.rglob("*") if p.is_file()):
-                    rel = path.relative_to(root).as_posix()
-                    _add(tar, f"runs/{rid}/artifacts/{rel}", path.read_bytes())
-                    n_art += 1
+                    rel, data = path.relative_to(root).as_posix(), path.read_bytes()
+                    if not models and rel == schema.CONTINUOUS_ARTIFACT:
+                        data = _without_models(data)
+                        record["tags"][TAG_MODELS_LEFT_OUT] = "true"
+                    arts.append((rel, data))
+            _add(tar, f"runs/{rid}/run.json", _dump(record))
+            for rel, data in arts:
+                _add(tar, f"runs/{rid}/artifacts/{rel}", data)
+            n_art += len(arts)
     return n_art, n_points
 
 

@@ -145,3 +145,42 @@ def test_a_bundle_carries_finished_cells_and_policies_to_a_new_store(cont_store)
         new = by_cell[1][cell].info.run_id
         b = dst.download_artifacts(new, schema.CONTINUOUS_ARTIFACT, str(folder / "b"))
         assert Path(a).read_bytes() == Path(b).read_bytes()
+
+
+def test_a_bundle_without_models_carries_what_robustness_needs(cont_store):
+    """`--no-models` drops only the ensemble: the bundle is several times smaller, the imported
+    runs say so, and their policies evaluate to the same sweep as the originals'."""
+    from realctl.bundle import TAG_MODELS_LEFT_OUT
+    from realctl.grid import load
+    from realctl.robustness import evaluate_cell
+
+    folder, uri = cont_store
+    args = ["--grid", "cartpole", "--profile", "smoke", "--tracking-uri", uri]
+    whole, lean = folder / "whole.tar.gz", folder / "lean.tar.gz"
+    for out, more in ((whole, []), (lean, ["--no-models"])):
+        res = cli.invoke(app, ["bundle", *args, *more, "--out", str(out)])
+        assert res.exit_code == 0, res.output
+    assert lean.stat().st_size * 3 < whole.stat().st_size
+    target = f"sqlite:///{folder / 'lean' / 'mlflow.db'}"
+    res = cli.invoke(app, ["import", str(lean), "--tracking-uri", target])
+    assert res.exit_code == 0 and "imported 10 runs" in res.output, res.output
+    cfg = load()
+    cells = {c.key: c for c in cfg.cells("cartpole", "smoke")}
+    rcfg = cfg.robustness("cartpole", "smoke")
+    src, dst = store.client(uri), store.client(target)
+    name = schema.experiment_name("cartpole", "smoke")
+    old, new = (
+        {r.data.tags[schema.TAG_CELL]: r for r in store.search_cell_runs(c, exp.experiment_id)}
+        for c, exp in ((c, c.get_experiment_by_name(name)) for c in (src, dst))
+    )
+    assert len(new) == 10
+    assert set(new) == set(old)
+    for r in new.values():
+        assert r.data.tags[TAG_MODELS_LEFT_OUT] == "true"
+        path = dst.download_artifacts(r.info.run_id, schema.CONTINUOUS_ARTIFACT, str(folder / "l"))
+        state = torch.load(path, weights_only=True)
+        assert "models" not in state and {"policy", "critic", "reward_net"} <= set(state)
+    for key in sorted(new)[:2]:  # the same policy: the same sweep, point for point
+        a = evaluate_cell(src, old[key].info.run_id, cells[key], rcfg)
+        b = evaluate_cell(dst, new[key].info.run_id, cells[key], rcfg)
+        assert a.mean.tolist() == b.mean.tolist() and a.stats == b.stats

@@ -35,6 +35,14 @@ def bundle(
             help="Only these seeds: 0-2 or 0,3,5 (default: every seed).", show_default=False
         ),
     ] = None,
+    models: Annotated[
+        bool,
+        typer.Option(
+            "--models/--no-models",
+            help="Keep each CartPole/Pendulum run's final dynamics ensemble (~1.6 MB a run at "
+            "3x256); robustness and the reports need only the policy.",
+        ),
+    ] = True,
 ) -> None:
     """Write a grid's FINISHED runs (params, tags, every metric point, artifacts) to one file
     that `realctl import` adds to another store, where a resume skips those cells."""
@@ -45,7 +53,7 @@ def bundle(
     try:
         seeds_t = parse_seeds(seeds, "--seeds") if seeds is not None else None
         uri, profile = resolve_store_and_profile(tracking_uri, grid, profile)
-        done = write_bundle(uri, grid, profile, out, seeds_t)
+        done = write_bundle(uri, grid, profile, out, seeds_t, models)
     except (BundleError, GridError, *read_errors()) as exc:
         raise fail(error_line(exc, uri, (grid,), profile)) from None
     size = out.stat().st_size / 2**20

@@ -219,3 +219,22 @@ def test_bundles_of_seed_batches_add_up_to_the_whole(source, tmp_path):
     for seeds, msg in (("7", "no FINISHED runs of seeds 7"), ("x", "--seeds")):
         res = _bundle(source.uri, tmp_path / "none.tar.gz", "frozenlake", "paper", "--seeds", seeds)
         assert res.exit_code == 2 and msg in res.output, res.output
+
+
+def test_no_models_leaves_frozenlake_runs_whole(source, tmp_path):
+    """FrozenLake has no ensemble in a policy.pt: `--no-models` changes only the manifest."""
+    from realctl.bundle import TAG_MODELS_LEFT_OUT
+
+    whole, lean = tmp_path / "whole.tar.gz", tmp_path / "lean.tar.gz"
+    assert _bundle(source.uri, whole).exit_code == 0
+    assert _bundle(source.uri, lean, "frozenlake", "paper", "--no-models").exit_code == 0
+    files = []
+    for path in (whole, lean):
+        with tarfile.open(path, "r:gz") as tar:
+            files.append({m.name: tar.extractfile(m).read() for m in tar.getmembers()})
+    assert json.loads(files[1].pop("bundle.json"))["models"] is False
+    assert "models" not in json.loads(files[0].pop("bundle.json"))
+    assert files[0] == files[1]
+    target = _fresh(tmp_path, source)
+    assert _import(lean, target).exit_code == 0
+    assert all(TAG_MODELS_LEFT_OUT not in r.data.tags for r in _finished(target).values())
