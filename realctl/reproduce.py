@@ -304,10 +304,14 @@ def report_all(
     settings: claims_mod.Settings | None = None,
     report_version: str | None = None,
     grids: Sequence[str] = REPORT_GRIDS,
+    beside: Sequence[str] = (),
 ) -> AllOutcome:
     """Every figure with runs in the store, summary, claims and REPORT.md under ``out``.
 
-    Raises `provenance.MixedConfigError` (before writing anything) if a curve mixes configs.
+    ``beside``: other profiles (e.g. ``authors``) whose claims REPORT.md states next to this
+    profile's, each grid with runs of both drawn and tested against this one (`report compare`).
+    Raises `provenance.MixedConfigError` if a curve mixes configs, and `collect.NoRunsError` if
+    a ``beside`` profile has no runs, both before writing anything.
     """
     if report_version is None:
         from realctl.api import code_version
@@ -316,6 +320,15 @@ def report_all(
     settings = settings or claims_mod.Settings()
     reads = {m for spec in figures.CURVE_FIGURES.values() for m in spec.metrics}
     data, missing = gather(tracking_uri, profile, grids, metrics=sorted(reads))
+    beside_data = {}
+    for other in beside:
+        if other == profile:
+            raise col.ReportError(f"--beside {other}: that is the report's own profile")
+        found, _ = gather(tracking_uri, other, list(data), metrics=sorted(reads))
+        if not found:
+            which = ", ".join(data) or "any grid"
+            raise col.NoRunsError(f"--beside {other}: no FINISHED runs of {other!r} for {which}")
+        beside_data[other] = found
     res = AllOutcome(out)
     for grid, why in missing.items():
         res.notes.append(f"{grid}: skipped ({why})")
@@ -372,14 +385,12 @@ def report_all(
     out.mkdir(parents=True, exist_ok=True)
     for name, table in (("summary", res.summary), ("claims", claims_mod.to_frame(res.claims))):
         res.written += write_grids_table(out / f"{name}.csv", table, name, data, **prov_kw)
+    beside_md = [
+        _beside_section(tracking_uri, profile, other, found, out, config, settings, prov_kw, res)
+        for other, found in beside_data.items()
+    ]
 
-    description = ""
-    try:
-        from realctl.grid import load
-
-        description = load(config).descriptions.get(profile, "")
-    except GridError:
-        pass
+    description = _description(config, profile)
     grid_entries = [
         markdown.GridEntry(
             grid=g,
@@ -409,11 +420,89 @@ def report_all(
         summary=res.summary,
         robustness=robust_md.markdown_section(robust),
         aggregate=aggregate_md,
+        beside="\n\n".join(beside_md),
     )
     report = out / "REPORT.md"
     report.write_text(text)
     res.written.append(report)
     return res
+
+
+def _description(config: Path | None, profile: str) -> str:
+    """The profile's description from experiments.toml ("" if none or the file is bad)."""
+    try:
+        from realctl.grid import load
+
+        return load(config).descriptions.get(profile, "")
+    except GridError:
+        return ""
+
+
+def _beside_section(
+    tracking_uri: str,
+    profile: str,
+    other: str,
+    data: dict[str, GridData],
+    out: Path,
+    config: Path | None,
+    settings: claims_mod.Settings,
+    prov_kw: dict,
+    res: AllOutcome,
+) -> str:
+    """REPORT.md's section on profile ``other`` beside ``profile``: the claims at ``other``
+    (the same tests, on its runs; written to ``claims_<other>.csv``) and, per grid, ``other``
+    against ``profile`` by `realctl.report.compare` (its figure and table under ``out``)."""
+    from realctl.report import compare as cmp
+
+    frames = {g: d.frame for g, d in data.items()}
+    claims = [r for r in claims_mod.evaluate(frames, settings) if r.grid in data]
+    kw = {**prov_kw, "profile": other}
+    name = f"claims_{other}"
+    res.written += write_grids_table(
+        out / f"{name}.csv", claims_mod.to_frame(claims), name, data, **kw
+    )
+    description = _description(config, other)
+    L = [f"## Beside profile `{other}`", ""]
+    if description:
+        L += [f"*{description}*", ""]
+    L += [
+        f"The claims at `{other}`, tested as above on its FINISHED runs "
+        f"([{name}.csv]({name}.csv)):",
+        "",
+        claims_mod.markdown_table(claims),
+        "",
+    ]
+    for grid, d in data.items():
+        seeds = sorted(set(d.records["seed"].astype(int)))
+        got = cmp.run_compare(
+            tracking_uri,
+            grid,
+            other,
+            profile,
+            out,
+            band=prov_kw["band"],
+            settings=settings,
+            report_version=prov_kw["report_version"],
+        )
+        res.written += got.paths
+        res.warnings += [f"{grid}/{other}: {w}" for w in got.warnings]
+        fig = f"compare_{grid}_{other}_vs_{profile}"
+        L += [
+            f"### {grid}: `{other}` (A) against `{profile}` (B)",
+            "",
+            f"{len(d.records)} FINISHED runs of `{grid}/{other}`, seeds "
+            f"{markdown.seeds_text(seeds)}; per curve the AUC of A and of B and a paired "
+            "equivalence test (`realctl report compare`).",
+            "",
+            cmp.markdown_table(got.results),
+            "",
+            f"![{fig}]({fig}.png)",
+            "",
+            f"[PDF]({fig}.pdf) · [CSV]({fig}.csv) · [table]({fig}_table.csv) · "
+            f"[provenance]({fig}.provenance.json)",
+            "",
+        ]
+    return "\n".join(L).rstrip()
 
 
 def _aggregate(frames, data, out, prov_kw, res) -> str:

@@ -611,6 +611,14 @@ def all_(
     out: OutOpt = None,
     tracking_uri: TrackingOpt = None,
     config: ConfigOpt = None,
+    beside: Annotated[
+        list[str] | None,
+        typer.Option(
+            help="Another profile (repeatable, e.g. authors) whose claims REPORT.md states "
+            "beside this one's, each grid with runs of both compared as `report compare` does.",
+            show_default=False,
+        ),
+    ] = None,
 ) -> None:
     """Every figure (PNG + PDF + CSV) for the grids in the store, summary, claims, REPORT.md."""
     from realctl.reproduce import report_all
@@ -619,7 +627,12 @@ def all_(
     try:
         uri, profile = resolve_multi_grid_store(tracking_uri, profile, require_runs=True)
         res = report_all(
-            uri, profile, out or Path("figures") / profile, band=band.value, config=config
+            uri,
+            profile,
+            out or Path("figures") / profile,
+            band=band.value,
+            config=config,
+            beside=tuple(beside or ()),
         )
     except read_errors() as exc:
         raise fail(error_line(exc, uri, None, profile)) from None

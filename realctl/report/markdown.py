@@ -51,7 +51,7 @@ class GridEntry:
     machines: dict[str, int] = field(default_factory=dict)  # provenance.machine_counts
 
 
-def _seeds(seeds: Sequence[int]) -> str:
+def seeds_text(seeds: Sequence[int]) -> str:
     s = list(seeds)
     if s and s == list(range(s[0], s[-1] + 1)) and len(s) > 2:
         return f"{s[0]}-{s[-1]} ({len(s)})"
@@ -74,6 +74,7 @@ def render(
     generated: str | None = None,
     robustness: str = "",
     aggregate: str = "",
+    beside: str = "",
 ) -> str:
     generated = generated or _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M UTC")
     L: list[str] = []
@@ -94,6 +95,9 @@ def render(
     L.append("")
     L.append("*How the claims are tested:* " + claims_settings.describe())
     L.append("")
+    if beside:  # `realctl.reproduce._beside_section`s: other profiles' claims, then compared
+        L.append(beside)
+        L.append("")
 
     L.append("## Figures")
     L.append("")
@@ -153,7 +157,7 @@ def render(
         versions = ", ".join(f"`{v}` ({n} runs)" for v, n in g.code_versions.items())
         L.append(f"### {g.grid}")
         L.append("")
-        L.append(f"- runs: {g.n_runs} FINISHED; seeds {_seeds(g.seeds)}")
+        L.append(f"- runs: {g.n_runs} FINISHED; seeds {seeds_text(g.seeds)}")
         L.append(f"- instances: {', '.join(g.curves)}")
         L.append(f"- code version of the runs: {versions}")
         if g.machines:

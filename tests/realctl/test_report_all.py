@@ -317,3 +317,59 @@ def test_report_all_and_claims_of_a_profile_without_runs_write_nothing(store, tm
         assert "no experiments of profile 'smoke'" in res.output
         assert "the store has profile(s) paper, quick: pass --profile" in res.output
         assert not out.exists()
+
+
+def test_beside_states_another_profiles_claims_and_compares_it(store, tmp_path, monkeypatch):
+    """`report all --beside authors`: the claims at `authors` (as `report claims` gives them) and
+    `authors` against the report's profile, only for the grids that have runs of both."""
+    db = tmp_path / "mlflow.db"
+    shutil.copyfile(store.uri.removeprefix("sqlite:///"), db)
+    uri = f"sqlite:///{db}"
+    c = MlflowClient(uri)
+    eid = c.create_experiment("cartpole/authors", artifact_location=str(tmp_path / "art"))
+    mine = fake_store.FakeStore(uri=uri, root=tmp_path)
+    paper_value = fake_store.value
+    # REAL's curves at `authors` sit 100 above the paper's, the baseline's on them: the
+    # comparison must see A - B = +100 and 0, the claim 100 more than at `paper`.
+    monkeypatch.setattr(
+        fake_store, "value", lambda *a: paper_value(*a) + (100.0 if a[2] == "real" else 0.0)
+    )
+    for variant, eps in (("real", 0.0), ("mean", None)):
+        for seed in (0, 1):  # the paper store's seeds: paired
+            fake_store._log_run(
+                c, mine, eid, grid="cartpole", profile="authors", variant=variant, eps=eps,
+                seed=seed, steps=list(range(10)), metrics=("eval/return", "env/samples"),
+                status="FINISHED", start_time=1_700_000_000_000 + seed,
+            )  # fmt: skip
+    out = tmp_path / "figs"
+    args = ["report", "all", "--tracking-uri", uri, "--profile", "paper", "--out", str(out)]
+    res = runner.invoke(app, [*args, "--beside", "authors"])
+    assert res.exit_code == 0, res.output
+    text = (out / "REPORT.md").read_text()
+    section = text.split("## Beside profile `authors`", 1)[1].split("\n## ", 1)[0]
+    assert "### cartpole: `authors` (A) against `paper` (B)" in section
+    assert "### pendulum" not in section and "frozenlake" not in section
+    assert text.index("## Beside profile") < text.index("## Figures")
+    mine_claims = pd.read_csv(out / "claims_authors.csv")
+    assert set(mine_claims["grid"]) == {"cartpole"}
+    res = runner.invoke(
+        app, ["report", "claims", "--tracking-uri", uri, "-p", "authors", "-o", str(tmp_path)]
+    )
+    assert res.exit_code == 0, res.output
+    cmd = pd.read_csv(tmp_path / "claims.csv")
+    pd.testing.assert_frame_equal(
+        mine_claims.reset_index(drop=True),
+        cmd[cmd["grid"] == "cartpole"].reset_index(drop=True),
+        check_dtype=False,  # the command's table has empty n_seeds rows of the other grids
+    )
+    table = pd.read_csv(out / "compare_cartpole_authors_vs_paper_table.csv")
+    effect = dict(zip(table["variant"], table["effect"], strict=True))
+    assert effect == pytest.approx({"real": 100.0, "mean": 0.0})  # the curves both have
+    paper_claims = pd.read_csv(out / "claims.csv").set_index("id")["effect"]
+    at = mine_claims.set_index("id")["effect"]
+    assert at["cartpole-eps0"] == pytest.approx(paper_claims["cartpole-eps0"] + 100.0)
+    assert (out / "compare_cartpole_authors_vs_paper.png").stat().st_size > 1000
+    # A profile with no runs: one line, exit 2, nothing written.
+    res = runner.invoke(app, [*args[:-1], str(tmp_path / "none"), "--beside", "nosuch"])
+    assert res.exit_code == 2 and "--beside nosuch: no FINISHED runs" in res.output
+    assert not (tmp_path / "none").exists()
