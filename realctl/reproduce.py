@@ -474,6 +474,7 @@ def _beside_section(
     ]
     for grid, d in data.items():
         seeds = sorted(set(d.records["seed"].astype(int)))
+        fig = f"compare_{grid}_{other}_vs_{profile}"
         got = cmp.run_compare(
             tracking_uri,
             grid,
@@ -483,16 +484,16 @@ def _beside_section(
             band=prov_kw["band"],
             settings=settings,
             report_version=prov_kw["report_version"],
+            name=fig,  # the name the links below use
         )
         res.written += got.paths
         res.warnings += [f"{grid}/{other}: {w}" for w in got.warnings]
-        fig = f"compare_{grid}_{other}_vs_{profile}"
         L += [
             f"### {grid}: `{other}` (A) against `{profile}` (B)",
             "",
             f"{len(d.records)} FINISHED runs of `{grid}/{other}`, seeds "
-            f"{markdown.seeds_text(seeds)}; per curve the AUC of A and of B and a paired "
-            "equivalence test (`realctl report compare`).",
+            f"{markdown.seeds_text(seeds)}; per curve the AUC of A and of B and an equivalence "
+            "test, paired by seed where both have the same seeds (`realctl report compare`).",
             "",
             cmp.markdown_table(got.results),
             "",
