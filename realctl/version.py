@@ -7,19 +7,27 @@ from pathlib import Path
 
 from realctl import __version__
 
+# What decides a run's numbers or a report's content. An edit elsewhere (docs/, the figures a
+# report is being drawn into, tests/) leaves the version clean: a report drawn into the tracked
+# docs/figures/ after `rm -rf` of the old one would otherwise call its own code "+dirty".
+CODE_PATHS = ("real", "realctl", "experiments.toml", "pyproject.toml")
 
-def code_version() -> str:
-    """`git describe` of realctl's checkout (``+dirty`` if modified), else the version."""
-    root = Path(__file__).resolve().parent.parent
-    try:
-        out = subprocess.run(
-            ["git", "describe", "--always", "--dirty=+dirty", "--abbrev=12"],
-            cwd=root,
-            capture_output=True,
-            text=True,
-            timeout=5,
-            check=True,
+
+def code_version(root: Path | None = None) -> str:
+    """`git describe` of realctl's checkout (or of ``root``), ``+dirty`` if a file under
+    `CODE_PATHS` is modified or untracked; the package version outside a checkout."""
+    root = root or Path(__file__).resolve().parent.parent
+
+    def git(*args: str) -> str:
+        return subprocess.run(
+            ["git", *args], cwd=root, capture_output=True, text=True, timeout=5, check=True
         ).stdout.strip()
-        return f"{__version__}+{out}" if out else __version__
+
+    try:
+        out = git("describe", "--always", "--abbrev=12")
+        if not out:
+            return __version__
+        dirty = git("status", "--porcelain", "--", *CODE_PATHS)
+        return f"{__version__}+{out}" + ("+dirty" if dirty else "")
     except (OSError, subprocess.SubprocessError):
         return __version__
