@@ -503,6 +503,27 @@ def _beside_section(
             f"[provenance]({fig}.provenance.json)",
             "",
         ]
+    robust = _robustness_reports(
+        tracking_uri,
+        other,
+        out,
+        list(data),
+        config,
+        prov_kw["band"],
+        settings,
+        prov_kw["report_version"],
+        res,
+        suffix=f"_{other}",
+    )
+    if robust:
+        L += [
+            f"### Robustness at `{other}`",
+            "",
+            f"`realctl robustness` on `{other}`'s runs, read as in the Robustness section below.",
+            "",
+        ]
+        for rep in robust:
+            L += robust_md.grid_markdown(rep, level=4)
     return "\n".join(L).rstrip()
 
 
@@ -529,9 +550,11 @@ def _robustness_reports(
     settings: claims_mod.Settings,
     report_version: str,
     res: AllOutcome,
+    suffix: str = "",
 ) -> list:
     """Robustness figures and tables of the grids whose runs hold results on the configured
-    sweep (`realctl robustness`); grids without results are left out silently."""
+    sweep (`realctl robustness`); grids without results are left out silently. ``suffix`` goes
+    after each file's ``robust_<grid>`` (another profile's reports beside this one's)."""
     from realctl.grid import load
     from realctl.robustness import write_grid_report
 
@@ -554,6 +577,7 @@ def _robustness_reports(
             band=band,
             settings=settings,
             report_version=report_version,
+            stem=f"robust_{grid}{suffix}",
         )
         if rep is not None:
             res.written += rep.written

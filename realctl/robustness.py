@@ -286,9 +286,15 @@ def write_grid_report(
     band: str = "std",
     settings=None,
     report_version: str = "",
+    stem: str | None = None,
 ) -> GridReport | None:
     """Figures (PNG + PDF + CSV + provenance), table and claims CSVs of one grid's results on
-    the sweep `rcfg`, under `out`; None (nothing written) when no run holds results."""
+    the sweep `rcfg`, under `out`; None (nothing written) when no run holds results.
+
+    ``stem``: the files' common name (default ``robust_<grid>``: the sweep figure, then
+    ``<stem>_2d``, ``<stem>_table`` and ``<stem>_claims``), so that two profiles' reports of
+    one grid can lie in one folder."""
+    stem = stem or f"robust_{grid}"
     res = load_results(tracking_uri, grid, profile, rcfg)
     if res.empty:
         return None
@@ -306,10 +312,10 @@ def write_grid_report(
     )
     env = rr.ENV_TITLES.get(rcfg.env, grid)
     rep = GridReport(grid, res.key, rcfg, rr.table(res), rr.claims(res, settings), [])
-    figs = [(f"robust_{grid}", rr.sweep_figure(res, band), CAPTIONS["sweep"])]
+    figs = [(stem, rr.sweep_figure(res, band), CAPTIONS["sweep"])]
     heat = rr.heatmap_figure(res)
     if heat is not None:
-        figs.append((f"robust_{grid}_2d", heat, CAPTIONS["grid"]))
+        figs.append((f"{stem}_2d", heat, CAPTIONS["grid"]))
     x, y = rcfg.grid2d or ("", "")
     for name, fig, caption in figs:
         prov = provenance.build(name, **prov_kw)
@@ -318,8 +324,8 @@ def write_grid_report(
         rep.figures.append(markdown.FigureEntry(name, text + f" Sweep `{res.key}`.", prov))
     out.mkdir(parents=True, exist_ok=True)
     for name, frame in (
-        (f"robust_{grid}_table", rep.table),
-        (f"robust_{grid}_claims", claims_mod.to_frame(rep.claims)),
+        (f"{stem}_table", rep.table),
+        (f"{stem}_claims", claims_mod.to_frame(rep.claims)),
     ):
         path = out / f"{name}.csv"
         frame.to_csv(path, index=False)

@@ -417,29 +417,38 @@ def markdown_section(reports: Sequence) -> str:
     )
     L.append("")
     for rep in reports:
-        r = rep.rcfg
-        env = ENV_TITLES.get(r.env, rep.grid)
-        sweep = "; ".join(f"`{k}` {', '.join(f'{v:.4g}' for v in vals)}" for k, vals in r.sweep)
-        grid2d = f"; 2-D grid `{r.grid2d[0]}` × `{r.grid2d[1]}`" if r.grid2d else ""
-        eps = "exact" if r.env == "frozenlake" else f"{r.episodes} episodes a point"
-        L += [f"### {env} (`{rep.grid}`)", "", f"Sweep `{rep.key}`: {sweep}{grid2d}; {eps}.", ""]
-        L += [markdown_table(rep.table), ""]
-        if r.env == "frozenlake":
-            L.append(
-                "*robust vs members*: exact success of the stored policy when an adversary picks, "
-                "per transition, the worst of the cell's learned members; *robust-optimal*: the "
-                "best value any policy can guarantee against that set (robust value iteration); "
-                "*vs sweep*: the same with the true tables of every swept `success_rate` as the "
-                "set; *optimal (nominal)*: value iteration on the nominal true table."
-            )
-            L.append("")
-        L += [claims_markdown(rep.claims), ""]
-        for f in rep.figures:
-            p = f.provenance
-            L += [f"#### {f.name}", "", f.caption, "", f"![{f.name}]({f.name}.png)", ""]
-            L.append(
-                f"[PDF]({f.name}.pdf) · [CSV]({f.name}.csv) · "
-                f"[provenance]({f.name}.provenance.json) — {len(p.run_ids)} runs"
-            )
-            L.append("")
+        L += grid_markdown(rep)
     return "\n".join(L)
+
+
+def grid_markdown(rep, level: int = 3) -> list[str]:
+    """One grid's part of the robustness section (`realctl.robustness.GridReport`): its sweep,
+    table, claims and figures, under a heading of ``level`` (figures one below), as lines."""
+    L: list[str] = []
+    h = "#" * level
+    r = rep.rcfg
+    env = ENV_TITLES.get(r.env, rep.grid)
+    sweep = "; ".join(f"`{k}` {', '.join(f'{v:.4g}' for v in vals)}" for k, vals in r.sweep)
+    grid2d = f"; 2-D grid `{r.grid2d[0]}` × `{r.grid2d[1]}`" if r.grid2d else ""
+    eps = "exact" if r.env == "frozenlake" else f"{r.episodes} episodes a point"
+    L += [f"{h} {env} (`{rep.grid}`)", "", f"Sweep `{rep.key}`: {sweep}{grid2d}; {eps}.", ""]
+    L += [markdown_table(rep.table), ""]
+    if r.env == "frozenlake":
+        L.append(
+            "*robust vs members*: exact success of the stored policy when an adversary picks, "
+            "per transition, the worst of the cell's learned members; *robust-optimal*: the "
+            "best value any policy can guarantee against that set (robust value iteration); "
+            "*vs sweep*: the same with the true tables of every swept `success_rate` as the "
+            "set; *optimal (nominal)*: value iteration on the nominal true table."
+        )
+        L.append("")
+    L += [claims_markdown(rep.claims), ""]
+    for f in rep.figures:
+        p = f.provenance
+        L += [f"{h}# {f.name}", "", f.caption, "", f"![{f.name}]({f.name}.png)", ""]
+        L.append(
+            f"[PDF]({f.name}.pdf) · [CSV]({f.name}.csv) · "
+            f"[provenance]({f.name}.provenance.json) — {len(p.run_ids)} runs"
+        )
+        L.append("")
+    return L

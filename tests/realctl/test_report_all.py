@@ -7,6 +7,7 @@ import json
 import shutil
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import pytest
 from mlflow import MlflowClient
@@ -319,6 +320,24 @@ def test_report_all_and_claims_of_a_profile_without_runs_write_nothing(store, tm
         assert not out.exists()
 
 
+def _store_sweep_results(c, eid: str, grid: str, profile: str, real_up: float) -> None:
+    """A robustness result on every run of the experiment, as `realctl robustness` stores it:
+    return -10 * (seed + 1) - point index at each point of the configured sweep, REAL eps=0
+    ``real_up`` above that."""
+    from real.robustness import SweepResult, sweep_points, sweep_stats
+    from realctl.robustness import store_result, sweep_key
+
+    rcfg = load(None).robustness(grid, profile)
+    names = {n for n, _ in rcfg.sweep} | set(rcfg.grid2d or ())
+    pts = sweep_points(rcfg, dict.fromkeys(sorted(names), 1.0))
+    for run in c.search_runs([eid]):
+        seed = int(run.data.params["seed"])
+        up = real_up if run.data.params["variant"] == "real" else 0.0
+        mean = np.array([-10.0 * (seed + 1) - i + up for i in range(len(pts))])
+        result = SweepResult(pts, mean, np.ones_like(mean), 4, sweep_stats(pts, mean))
+        store_result(c, run.info.run_id, sweep_key(rcfg), rcfg, result, {})
+
+
 def test_beside_states_another_profiles_claims_and_compares_it(store, tmp_path, monkeypatch):
     """`report all --beside authors`: the claims at `authors` (as `report claims` gives them) and
     `authors` against the report's profile, only for the grids that have runs of both."""
@@ -341,12 +360,22 @@ def test_beside_states_another_profiles_claims_and_compares_it(store, tmp_path, 
                 seed=seed, steps=list(range(10)), metrics=("eval/return", "env/samples"),
                 status="FINISHED", start_time=1_700_000_000_000 + seed,
             )  # fmt: skip
+    # Robustness results on the `authors` runs only, REAL 50 above the baseline at every
+    # point: the section must report them under their own file names.
+    _store_sweep_results(c, eid, "cartpole", "authors", real_up=50.0)
     out = tmp_path / "figs"
     args = ["report", "all", "--tracking-uri", uri, "--profile", "paper", "--out", str(out)]
     res = runner.invoke(app, [*args, "--beside", "authors"])
     assert res.exit_code == 0, res.output
     text = (out / "REPORT.md").read_text()
     section = text.split("## Beside profile `authors`", 1)[1].split("\n## ", 1)[0]
+    assert "### Robustness at `authors`" in section and "#### CartPole (`cartpole`)" in section
+    assert "![robust_cartpole_authors](robust_cartpole_authors.png)" in section
+    assert not (out / "robust_cartpole.png").exists()  # `paper` has no results: no such file
+    assert "## Robustness" not in text.replace("### Robustness at", "")
+    rob = pd.read_csv(out / "robust_cartpole_authors_claims.csv").set_index("id")["effect"]
+    assert rob["cartpole-robust-worst"] == pytest.approx(50.0)
+    assert rob["cartpole-robust-mean"] == pytest.approx(50.0)
     assert "### cartpole: `authors` (A) against `paper` (B)" in section
     assert "### pendulum" not in section and "frozenlake" not in section
     assert text.index("## Beside profile") < text.index("## Figures")
