@@ -178,7 +178,7 @@ class Verdict:
         return self.median_first_reach / self.reference_median
 
     def line(self) -> str:
-        ref = ""
+        ref = " (speed not checked: no reference)"  # "accepted" must not read as fast enough
         if self.reference_median is not None:
             ref = f" (reference {self.reference_median:g}, ratio {self.slowdown:.2f})"
         head = "accepted" if self.accepted else "rejected: " + "; ".join(self.reasons)

@@ -76,6 +76,8 @@ def test_each_criterion_of_the_verdict_rejects_on_its_own():
     assert not div.accepted and div.reasons == ["1 diverged (allowed 0)"]
     one = conv.verdict(_table([10, 12], collapsed=[True, False]), rule)
     assert one.accepted  # at most one collapse
+    # without a reference the speed criterion is not applied, and the line says so
+    assert "speed not checked" in one.line() and "speed not checked" not in ok.line()
     two = conv.verdict(_table([10, 12], collapsed=[True, True]), rule)
     assert not two.accepted and two.reasons == ["2 collapsed (allowed 1)"]
     # A run that never reaches counts as later than any that does: the median moves past 14.
