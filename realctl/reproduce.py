@@ -35,6 +35,7 @@ from realctl.report.output import save_figure
 from realctl.report.plots import curve_label
 from realctl.report.snapshot import build_fig3
 from realctl.report.tables import (
+    EXTENSION_GRIDS,
     REPORT_GRIDS,
     THESIS_GRIDS,
     GridData,
@@ -303,10 +304,14 @@ def report_all(
     config: Path | None = None,
     settings: claims_mod.Settings | None = None,
     report_version: str | None = None,
-    grids: Sequence[str] = REPORT_GRIDS,
+    grids: Sequence[str] | None = None,
     beside: Sequence[str] = (),
 ) -> AllOutcome:
     """Every figure with runs in the store, summary, claims and REPORT.md under ``out``.
+
+    ``grids``: report only these (curve grids of `REPORT_GRIDS` and ablation grids): their
+    figures, claims and robustness, and no "skipped" notes or claim rows for the others; None
+    reports every grid with runs and lists every thesis claim.
 
     ``beside``: other profiles (e.g. ``authors``) whose claims REPORT.md states next to this
     profile's, each grid with runs of both drawn and tested against this one (`report compare`).
@@ -319,7 +324,15 @@ def report_all(
         report_version = code_version()
     settings = settings or claims_mod.Settings()
     reads = {m for spec in figures.CURVE_FIGURES.values() for m in spec.metrics}
-    data, missing = gather(tracking_uri, profile, grids, metrics=sorted(reads))
+    chosen = tuple(grids) if grids is not None else None
+    curve_grids = [g for g in REPORT_GRIDS if chosen is None or g in chosen]
+    data, missing = gather(
+        tracking_uri,
+        profile,
+        curve_grids,
+        metrics=sorted(reads),
+        optional=EXTENSION_GRIDS if chosen is None else (),  # one named: its absence is noted
+    )
     beside_data = {}
     for other in beside:
         if other == profile:
@@ -342,6 +355,8 @@ def report_all(
 
     for name, spec in figures.CURVE_FIGURES.items():
         gd = data.get(spec.grid)
+        if chosen is not None and spec.grid not in chosen:
+            continue
         if gd is None:
             if spec.grid in THESIS_GRIDS:  # an absent extension grid is no gap
                 res.notes.append(f"{name}: skipped (no runs of {spec.grid}/{profile})")
@@ -368,11 +383,12 @@ def report_all(
 
     entries += _adversary_figures(tracking_uri, profile, out, data, prov_kw, res, band, config)
 
-    fig3_entry = _fig3(tracking_uri, profile, out, data.get("frozenlake"), prov_kw, res)
-    if fig3_entry is not None:
-        entries.insert(1, fig3_entry)  # thesis order: fig2, fig3, cosine, fig4, fig5
+    if chosen is None or "frozenlake" in chosen:
+        fig3_entry = _fig3(tracking_uri, profile, out, data.get("frozenlake"), prov_kw, res)
+        if fig3_entry is not None:
+            entries.insert(1, fig3_entry)  # thesis order: fig2, fig3, cosine, fig4, fig5
 
-    entries += _ablations(tracking_uri, profile, out, config, settings, prov_kw, res)
+    entries += _ablations(tracking_uri, profile, out, config, settings, prov_kw, res, chosen)
 
     robust = _robustness_reports(
         tracking_uri, profile, out, list(data), config, band, settings, report_version, res
@@ -381,7 +397,8 @@ def report_all(
     frames = {g: d.frame for g, d in data.items()}
     aggregate_md = _aggregate(frames, data, out, prov_kw, res)
     res.summary = summary_mod.summarize(frames, band)
-    res.claims = claims_mod.evaluate(frames, settings, missing=missing)
+    claims = [c for c in claims_mod.CLAIMS if chosen is None or c.grid in chosen]
+    res.claims = claims_mod.evaluate(frames, settings, claims, missing=missing)
     out.mkdir(parents=True, exist_ok=True)
     for name, table in (("summary", res.summary), ("claims", claims_mod.to_frame(res.claims))):
         res.written += write_grids_table(out / f"{name}.csv", table, name, data, **prov_kw)
@@ -640,8 +657,10 @@ def _ablations(
     settings: claims_mod.Settings,
     prov_kw: dict,
     res: AllOutcome,
+    chosen: Sequence[str] | None = None,
 ) -> list[markdown.FigureEntry]:
-    """`ablation_<grid>` for every grid of experiments.toml with a [sweep] and runs here."""
+    """`ablation_<grid>` for every grid of experiments.toml with a [sweep] and runs here
+    (among ``chosen`` when given)."""
     from realctl.grid import load
     from realctl.report import ablation
 
@@ -651,6 +670,8 @@ def _ablations(
         return []
     entries = []
     for name in exps.grids:
+        if chosen is not None and name not in chosen:
+            continue
         g = exps.grid(name, profile) if profile in exps.profiles else exps.grids[name]
         if not g.sweep:
             continue

@@ -619,10 +619,24 @@ def all_(
             show_default=False,
         ),
     ] = None,
+    grids: Annotated[
+        str | None,
+        typer.Option(
+            "--grids",
+            help="Comma list of grids to report, e.g. inverted_pendulum,inverted_double_pendulum "
+            "(default: every grid with runs, and every thesis claim).",
+            show_default=False,
+        ),
+    ] = None,
 ) -> None:
     """Every figure (PNG + PDF + CSV) for the grids in the store, summary, claims, REPORT.md."""
+    from realctl.grid import GridError
     from realctl.reproduce import report_all
 
+    try:
+        names = report_grid_names(grids, config)
+    except GridError as err:
+        raise fail(str(err)) from None
     uri = None
     try:
         uri, profile = resolve_multi_grid_store(tracking_uri, profile, require_runs=True)
@@ -633,10 +647,30 @@ def all_(
             band=band.value,
             config=config,
             beside=tuple(beside or ()),
+            grids=names,
         )
     except read_errors() as exc:
         raise fail(error_line(exc, uri, None, profile)) from None
     echo_all(res)
+
+
+def report_grid_names(grids: str | None, config: Path | None) -> tuple[str, ...] | None:
+    """`--grids` of `report all` parsed: None when not given; a grid it cannot report (not a
+    curve grid, not an ablation grid of the config) is a `GridError` naming the valid ones."""
+    from realctl.grid import GridError, load
+    from realctl.report.tables import REPORT_GRIDS
+
+    if grids is None:
+        return None
+    names = tuple(g.strip() for g in grids.split(",") if g.strip())
+    if not names:
+        raise GridError("", "--grids", "must name at least one grid")
+    exps = load(config)
+    valid = [*REPORT_GRIDS, *(n for n, g in exps.grids.items() if g.sweep)]
+    for g in names:
+        if g not in valid:
+            raise GridError("", "--grids", f"cannot report {g!r} (one of: {', '.join(valid)})")
+    return names
 
 
 def echo_all(res) -> None:

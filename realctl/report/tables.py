@@ -43,16 +43,18 @@ def gather(
     profile: str,
     grids: Sequence[str] = THESIS_GRIDS,
     metrics: Sequence[str] = (figures.RETURN, figures.COSINE),
+    optional: Sequence[str] = EXTENSION_GRIDS,
 ) -> tuple[dict[str, GridData], dict[str, str]]:
     """Collect and audit each grid's FINISHED runs: ({grid: data}, {grid: why it is missing}).
 
-    Raises `provenance.MixedConfigError` if any curve mixes configs.
+    A grid of ``optional`` without runs is left out of both (beyond the thesis: absent is no
+    gap). Raises `provenance.MixedConfigError` if any curve mixes configs.
     """
     data, missing = {}, {}
     for grid in grids:
         records = col.run_records(tracking_uri, grid, profile)
-        if records.empty and grid in EXTENSION_GRIDS:
-            continue  # not part of the thesis: absent is not a gap
+        if records.empty and grid in optional:
+            continue
         if records.empty:
             missing[grid] = (
                 f"no FINISHED runs in experiment {schema.experiment_name(grid, profile)!r}"

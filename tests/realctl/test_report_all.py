@@ -402,3 +402,38 @@ def test_beside_states_another_profiles_claims_and_compares_it(store, tmp_path, 
     res = runner.invoke(app, [*args[:-1], str(tmp_path / "none"), "--beside", "nosuch"])
     assert res.exit_code == 2 and "--beside nosuch: no FINISHED runs" in res.output
     assert not (tmp_path / "none").exists()
+
+
+def test_grids_reports_only_the_named_grids(store, tmp_path):
+    """`report all --grids cartpole,inverted_pendulum`: CartPole's figure and claim alone, no
+    "skipped" line or claim row for the thesis grids left out, and the named grid without runs
+    noted; a grid it cannot report is one line naming the valid ones, and writes nothing."""
+    out = tmp_path / "sel"
+    args = ["report", "all", "--tracking-uri", store.uri, "-p", "paper", "-o", str(out)]
+    res = runner.invoke(app, [*args, "--grids", "cartpole,inverted_pendulum"])
+    assert res.exit_code == 0, res.output
+    assert (out / "fig4.png").exists()
+    assert not any((out / f"{n}.png").exists() for n in ("fig2", "fig3", "cosine", "fig5"))
+    claims = pd.read_csv(out / "claims.csv")
+    assert set(claims["grid"]) == {"cartpole"}, claims
+    text = (out / "REPORT.md").read_text()
+    assert "fig2: skipped" not in text and "frozenlake" not in text
+    assert "inverted_pendulum: skipped (no FINISHED runs" in text
+    full = pd.read_csv(everything_claims(store, tmp_path))
+    want = full[full["grid"] == "cartpole"].reset_index(drop=True)
+    for col in ("id", "verdict", "effect", "lo", "hi"):  # the same test as unfiltered
+        assert claims[col].tolist() == want[col].tolist(), col
+
+    bad = tmp_path / "bad"
+    res = runner.invoke(app, [*args[:-1], str(bad), "--grids", "cartpole,nope"])
+    assert res.exit_code == 2 and "--grids: cannot report 'nope' (one of: frozenlake" in res.output
+    assert len(res.output.strip().splitlines()) == 1 and not bad.exists()
+
+
+def everything_claims(store, tmp_path) -> Path:
+    out = tmp_path / "claims-all"
+    res = runner.invoke(
+        app, ["report", "claims", "--tracking-uri", store.uri, "-p", "paper", "-o", str(out)]
+    )
+    assert res.exit_code == 0, res.output
+    return out / "claims.csv"
