@@ -367,11 +367,10 @@ def markdown_section(agg: Aggregate, settings: Settings = Settings()) -> str:
     """REPORT.md's aggregate section ("" if there is nothing to aggregate)."""
     if agg.figure is None:
         return ""
-    norm = "; ".join(
-        f"{env}: random {r.random:g}, best {r.best:g}"
-        for env, r in SCORE_RANGES.items()
-        if env in {task_key(e) for e in agg.scores["env"]}
-    )
+    order = list(SCORE_RANGES)  # the thesis's order, then the extensions
+    envs = sorted(set(agg.scores["env"]), key=lambda e: order.index(task_key(e)))
+    ranges = {env: SCORE_RANGES[task_key(env)] for env in envs}  # named as the grids name them
+    norm = "; ".join(f"{env}: random {r.random:g}, best {r.best:g}" for env, r in ranges.items())
     parts = [
         "## Aggregate over tasks",
         "",

@@ -68,6 +68,14 @@ def test_scores_are_zero_at_the_random_policy_and_one_at_the_best_return():
     assert agg.normalise("Pendulum-v1", np.array([-200.0]))[0] == pytest.approx(1 - 200 / 1234.1)
 
 
+def test_the_report_section_names_each_tasks_range_as_its_grid_does():
+    scores = _scores([("t", "X", 0, 0.5)] * 2).assign(env=["inverted_pendulum", "cartpole"])
+    table = pd.DataFrame(columns=list(agg.ESTIMATE_COLUMNS))
+    res = agg.Aggregate(scores, table, agg.matrices(scores), figure=object(), notes=[])
+    text = agg.markdown_section(res)
+    assert "(cartpole: random 22.26, best 500; inverted_pendulum: random 5.11, best 1000)" in text
+
+
 def _scores(rows):
     return pd.DataFrame(
         [
