@@ -792,7 +792,7 @@ def reproduce(
         if summary.interrupted and summary.interrupted != "fail-fast":
             outcome.code = 130
             return outcome
-    run_robustness(exps, profile, grids, tracking_uri, echo, version)
+    run_robustness(exps, profile, grids, tracking_uri, echo, version, jobs=jobs)
     outcome.report = report_all(
         tracking_uri, profile, out, band=band, config=config, report_version=version
     )
@@ -808,8 +808,10 @@ def run_robustness(
     tracking_uri: str,
     echo: Callable[[str], None] = print,
     version: str = "",
+    jobs: int = 1,
 ) -> None:
-    """`realctl robustness` for every grid with a sweep (cells already evaluated are skipped)."""
+    """`realctl robustness` for every grid with a sweep (cells already evaluated are skipped),
+    ``jobs`` cells at once."""
     from realctl.robustness import robustness_pass
 
     for grid in grids:
@@ -817,7 +819,9 @@ def run_robustness(
             exps.robustness(grid, profile)
         except GridError:  # an env without a sweep
             continue
-        r = robustness_pass(exps, grid, profile, tracking_uri, echo=echo, code_version=version)
+        r = robustness_pass(
+            exps, grid, profile, tracking_uri, echo=echo, code_version=version, jobs=jobs
+        )
         echo(
             f"robustness {grid}/{profile} sweep {r.key}: {len(r.evaluated)} evaluated, "
             f"{len(r.skipped)} already done in {fmt_seconds(r.seconds)}"

@@ -14,7 +14,9 @@ h and adds to the run beside the old one):
 - tag ``realctl.robustness.<h>``: the sweep as JSON, written last: a run holding it is done, so
   a second pass skips it (resume). The run's status and end time are not touched.
 
-Evaluation runs in this process, one cell after another (one torch thread).
+Evaluation runs in this process, one cell after another (one torch thread), or with ``jobs`` > 1
+in that many spawned worker processes of one torch thread each, a cell a task: each cell's sweep
+is seeded by the sweep alone, so the stored results do not depend on ``jobs``.
 """
 
 from __future__ import annotations
@@ -22,9 +24,11 @@ from __future__ import annotations
 import hashlib
 import io
 import json
+import multiprocessing
 import tempfile
 import time
 from collections.abc import Callable
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -159,6 +163,26 @@ class PassOutcome:
     seconds: float = 0.0
 
 
+def _evaluate_and_store(
+    tracking_uri: str, run_id: str, cell: Cell, rcfg: RobustnessConfig, code_version: str
+) -> tuple[dict[str, float], float]:
+    """Evaluate one cell and store its result on its run -> (stats, seconds). Runs in this
+    process or in a worker of `robustness_pass`'s pool (hence the URI, not a client)."""
+    c = store.open_store(tracking_uri)
+    t0 = time.perf_counter()
+    result = evaluate_cell(c, run_id, cell, rcfg)
+    secs = time.perf_counter() - t0
+    meta = {"seconds": secs, "code_version": code_version}
+    store_result(c, run_id, sweep_key(rcfg), rcfg, result, meta)
+    return dict(result.stats), secs
+
+
+def _one_torch_thread() -> None:
+    import torch
+
+    torch.set_num_threads(1)  # two threads a process collapse when the cores are shared
+
+
 def robustness_pass(
     exps: Experiments,
     grid: str,
@@ -167,10 +191,13 @@ def robustness_pass(
     *,
     echo: Callable[[str], None] = print,
     code_version: str = "",
+    jobs: int = 1,
 ) -> PassOutcome:
-    """Evaluate every FINISHED cell of grid/profile not yet evaluated on the configured sweep.
+    """Evaluate every FINISHED cell of grid/profile not yet evaluated on the configured sweep,
+    ``jobs`` cells at once (1: in this process).
 
-    Raises GridError for a bad sweep, StoreError if the store cannot be opened.
+    Raises GridError for a bad sweep, StoreError if the store cannot be opened; a cell whose
+    evaluation raises stops the pass with that error (cells stored before it stay stored).
     """
     rcfg = exps.robustness(grid, profile)
     key = sweep_key(rcfg)
@@ -178,25 +205,46 @@ def robustness_pass(
     out = PassOutcome(grid, profile, key)
     c = store.open_store(tracking_uri)
     exp_id = store.experiment_id(c, schema.experiment_name(grid, profile))
+    todo: list[tuple[str, Cell]] = []
     for st in cell_states(c, exp_id, exps.cells(grid, profile)):
         name = st.cell.name
         if st.status != "FINISHED":
             out.unfinished.append(name)
-            continue
-        if done_tag(key) in st.run.data.tags:
+        elif done_tag(key) in st.run.data.tags:
             out.skipped.append(name)
-            continue
-        t0 = time.perf_counter()
-        result = evaluate_cell(c, st.run.info.run_id, st.cell, rcfg)
-        secs = time.perf_counter() - t0
-        meta = {"seconds": secs, "code_version": code_version}
-        store_result(c, st.run.info.run_id, key, rcfg, result, meta)
-        out.evaluated.append(name)
-        s = result.stats
+        else:
+            todo.append((st.run.info.run_id, st.cell))
+
+    def done(cell: Cell, stats: dict[str, float], secs: float) -> None:
+        out.evaluated.append(cell.name)
         echo(
-            f"  {name}: nominal {s['nominal']:.4g}, mean {s['mean']:.4g}, worst "
-            f"{s['worst']:.4g} ({secs:.1f} s)"
+            f"  {cell.name}: nominal {stats['nominal']:.4g}, mean {stats['mean']:.4g}, worst "
+            f"{stats['worst']:.4g} ({secs:.1f} s)"
         )
+
+    if jobs <= 1 or len(todo) <= 1:
+        for run_id, cell in todo:
+            done(cell, *_evaluate_and_store(tracking_uri, run_id, cell, rcfg, code_version))
+    else:
+        # spawn, not fork: this process may hold torch's and MLflow's threads
+        ctx = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(
+            min(jobs, len(todo)), mp_context=ctx, initializer=_one_torch_thread
+        ) as pool:
+            pending = {
+                pool.submit(
+                    _evaluate_and_store, tracking_uri, run_id, cell, rcfg, code_version
+                ): cell
+                for run_id, cell in todo
+            }
+            try:
+                while pending:
+                    finished, _ = wait(pending, return_when=FIRST_COMPLETED)
+                    for fut in finished:
+                        done(pending.pop(fut), *fut.result())
+            except BaseException:
+                pool.shutdown(wait=True, cancel_futures=True)
+                raise
     out.seconds = time.perf_counter() - started
     return out
 

@@ -184,3 +184,53 @@ def test_a_bundle_without_models_carries_what_robustness_needs(cont_store):
         a = evaluate_cell(src, old[key].info.run_id, cells[key], rcfg)
         b = evaluate_cell(dst, new[key].info.run_id, cells[key], rcfg)
         assert a.mean.tolist() == b.mean.tolist() and a.stats == b.stats
+
+
+def test_robustness_in_worker_processes_stores_what_one_process_does(cont_store):
+    """`--jobs 2` evaluates in spawned workers: every cell gets its done tag back and the same
+    sweep, point for point, as the in-process pass stored on the original runs."""
+    import json
+
+    from realctl.grid import load
+    from realctl.robustness import artifact_name, done_tag, sweep_key
+
+    folder, uri = cont_store
+    args = ["robustness", "--grid", "cartpole", "--profile", "smoke"]
+    res = cli.invoke(
+        app, [*args, "--tracking-uri", uri, "--jobs", "1", "--out", str(folder / "r1")]
+    )
+    assert res.exit_code == 0, res.output  # in-process (or already done by an earlier test)
+    bundle = folder / "par.tar.gz"
+    res = cli.invoke(
+        app,
+        ["bundle", "--grid", "cartpole", "--profile", "smoke", "--no-models"]
+        + ["--tracking-uri", uri, "--out", str(bundle)],
+    )
+    assert res.exit_code == 0, res.output
+    target = f"sqlite:///{folder / 'par' / 'mlflow.db'}"
+    res = cli.invoke(app, ["import", str(bundle), "--tracking-uri", target])
+    assert res.exit_code == 0, res.output
+    key = sweep_key(load().robustness("cartpole", "smoke"))
+    src, dst = store.client(uri), store.client(target)
+    name = schema.experiment_name("cartpole", "smoke")
+    old, new = (
+        {r.data.tags[schema.TAG_CELL]: r for r in store.search_cell_runs(c, exp.experiment_id)}
+        for c, exp in ((c, c.get_experiment_by_name(name)) for c in (src, dst))
+    )
+    for r in new.values():  # the bundle carried the results: forget them
+        dst.delete_tag(r.info.run_id, done_tag(key))
+    res = cli.invoke(
+        app, [*args, "--tracking-uri", target, "--jobs", "2", "--out", str(folder / "r2")]
+    )
+    assert res.exit_code == 0, res.output
+    assert "2 at once" in res.output and "10 evaluated, 0 already done" in res.output
+    for cell, r in new.items():
+        run = dst.get_run(r.info.run_id)
+        assert done_tag(key) in run.data.tags
+        docs = [
+            json.loads(
+                Path(c.download_artifacts(rid, artifact_name(key), str(folder / d))).read_text()
+            )
+            for c, rid, d in ((src, old[cell].info.run_id, "o"), (dst, r.info.run_id, "n"))
+        ]
+        assert docs[0]["points"] == docs[1]["points"] and docs[0]["stats"] == docs[1]["stats"]

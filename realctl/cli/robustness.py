@@ -11,6 +11,7 @@ from realctl.cli.common import (
     BandOpt,
     ConfigOpt,
     GridOpt,
+    JobsOpt,
     OutOpt,
     ProfileOpt,
     TrackingOpt,
@@ -30,14 +31,18 @@ def robustness(
     tracking_uri: TrackingOpt = None,
     out: OutOpt = None,
     band: BandOpt = Band.std,
+    jobs: JobsOpt = 0,
 ) -> None:
     """Evaluate every FINISHED cell's final policy over the grid's sweep of physical parameters
     (the table robustness.<grid> of experiments.toml), store the results on each cell's run, and
     write the robustness figures, table and claims to --out (default figures/<profile>).
 
     Resumes: a cell already evaluated on the same sweep is skipped; a changed sweep is stored
-    beside the old one.
+    beside the old one. --jobs cells are evaluated at once, each in a process of its own (1: one
+    after another in this process); the results are the same for any --jobs.
     """
+    import os
+
     from realctl.report import collect as col
     from realctl.report import robustness as rr
     from realctl.reproduce import fmt_seconds
@@ -47,6 +52,8 @@ def robustness(
 
     profile = profile or "paper"
     try:
+        if jobs < 0:
+            raise GridError("", "--jobs", f"must be >= 0, got {jobs}")
         exps = load(config)
         rcfg = exps.robustness(grid, profile)
     except GridError as err:
@@ -58,8 +65,11 @@ def robustness(
         import torch
 
         torch.set_num_threads(1)
-        typer.echo(f"robustness {grid}/{profile}: evaluating FINISHED cells")
-        res = robustness_pass(exps, grid, profile, uri, echo=typer.echo, code_version=version)
+        n_jobs = jobs or os.cpu_count() or 1
+        typer.echo(f"robustness {grid}/{profile}: evaluating FINISHED cells, {n_jobs} at once")
+        res = robustness_pass(
+            exps, grid, profile, uri, echo=typer.echo, code_version=version, jobs=n_jobs
+        )
         typer.echo(
             f"robustness {grid}/{profile} sweep {res.key}: {len(res.evaluated)} evaluated, "
             f"{len(res.skipped)} already done, {len(res.unfinished)} cells not FINISHED; "

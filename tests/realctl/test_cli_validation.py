@@ -39,6 +39,16 @@ def test_bad_cli_options(tmp_path, extra, words):
     assert not (tmp_path / "mlflow.db").exists()
 
 
+def test_robustness_bad_jobs_is_one_line_and_creates_nothing(tmp_path):
+    args = ["robustness", "--grid", "cartpole", "--profile", "smoke", "--jobs", "-1"]
+    res = cli.invoke(
+        app, [*args, "--tracking-uri", uri_for(tmp_path), "--out", str(tmp_path / "o")]
+    )
+    assert res.exit_code == 2, res.output
+    assert "--jobs: must be >= 0, got -1" in res.output and "Traceback" not in res.output
+    assert not (tmp_path / "mlflow.db").exists() and not (tmp_path / "o").exists()
+
+
 def test_unknown_grid_lists_valid(tmp_path):
     cfg = write_probe(tmp_path)
     res = cli.invoke(app, ["run", "--grid", "prob", "--config", str(cfg)])
