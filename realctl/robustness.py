@@ -164,11 +164,17 @@ class PassOutcome:
 
 
 def _evaluate_and_store(
-    tracking_uri: str, run_id: str, cell: Cell, rcfg: RobustnessConfig, code_version: str
+    tracking_uri: str,
+    run_id: str,
+    cell: Cell,
+    rcfg: RobustnessConfig,
+    code_version: str,
+    c: MlflowClient | None = None,
 ) -> tuple[dict[str, float], float]:
     """Evaluate one cell and store its result on its run -> (stats, seconds). Runs in this
-    process or in a worker of `robustness_pass`'s pool (hence the URI, not a client)."""
-    c = store.open_store(tracking_uri)
+    process (with its client ``c``) or in a worker of `robustness_pass`'s pool, which opens
+    the store from the URI (a client does not cross processes)."""
+    c = c or store.open_store(tracking_uri)
     t0 = time.perf_counter()
     result = evaluate_cell(c, run_id, cell, rcfg)
     secs = time.perf_counter() - t0
@@ -224,7 +230,7 @@ def robustness_pass(
 
     if jobs <= 1 or len(todo) <= 1:
         for run_id, cell in todo:
-            done(cell, *_evaluate_and_store(tracking_uri, run_id, cell, rcfg, code_version))
+            done(cell, *_evaluate_and_store(tracking_uri, run_id, cell, rcfg, code_version, c))
     else:
         # spawn, not fork: this process may hold torch's and MLflow's threads
         ctx = multiprocessing.get_context("spawn")
