@@ -101,6 +101,15 @@ def _run_record(c, run) -> tuple[dict[str, Any], int]:
     return record, points
 
 
+def _run_eps(run) -> float | None:
+    """The run's eps; None for the baseline or a run without the tag."""
+    text = run.data.tags.get(schema.TAG_EPS, schema.EPS_NONE)
+    try:
+        return schema.parse_eps(text)
+    except ValueError:
+        return None
+
+
 def write_bundle(
     uri: str,
     grid: str,
@@ -108,10 +117,12 @@ def write_bundle(
     out: Path,
     seeds: tuple[int, ...] | None = None,
     models: bool = True,
+    eps: tuple[float, ...] | None = None,
 ) -> BundleSummary:
     """Write every FINISHED run of experiment ``<grid>/<profile>`` at `uri` to `out` (only
-    those of `seeds` when given: bundles import side by side, so each batch of seeds can be
-    its own file that never changes); ``models=False`` leaves the dynamics ensembles out."""
+    those of `seeds`, and REAL runs at `eps`, when given: bundles import side by side, so each
+    batch can be its own file that never changes; `eps` leaves the baseline out, it has none);
+    ``models=False`` leaves the dynamics ensembles out."""
     c = store.client(uri)
     name = schema.experiment_name(grid, profile)
     exp_id = store.experiment_id(c, name)
@@ -122,9 +133,11 @@ def write_bundle(
         for r in store.search_cell_runs(c, exp_id)
         if r.info.status == "FINISHED"
         and (seeds is None or int(r.data.tags.get(schema.TAG_SEED, -1)) in seeds)
+        and (eps is None or _run_eps(r) in eps)
     ]
     if not runs:
         which = "" if seeds is None else f" of seeds {', '.join(map(str, seeds))}"
+        which += "" if eps is None else f" at eps {', '.join(f'{e:g}' for e in eps)}"
         raise BundleError(f"no FINISHED runs{which} in experiment {name!r} at {uri}")
     runs.sort(key=lambda r: r.info.run_id)
     out.parent.mkdir(parents=True, exist_ok=True)

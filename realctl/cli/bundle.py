@@ -35,6 +35,14 @@ def bundle(
             help="Only these seeds: 0-2 or 0,3,5 (default: every seed).", show_default=False
         ),
     ] = None,
+    eps: Annotated[
+        str | None,
+        typer.Option(
+            help="Only REAL runs at these eps, e.g. 0.3,0.6,0.9 (the baseline, which has no "
+            "eps, is left out; default: every run).",
+            show_default=False,
+        ),
+    ] = None,
     models: Annotated[
         bool,
         typer.Option(
@@ -47,13 +55,14 @@ def bundle(
     """Write a grid's FINISHED runs (params, tags, every metric point, artifacts) to one file
     that `realctl import` adds to another store, where a resume skips those cells."""
     from realctl.bundle import BundleError, write_bundle
-    from realctl.grid import GridError, parse_seeds
+    from realctl.grid import GridError, parse_eps_list, parse_seeds
 
     uri = None
     try:
         seeds_t = parse_seeds(seeds, "--seeds") if seeds is not None else None
+        eps_t = parse_eps_list(eps, "--eps") if eps is not None else None
         uri, profile = resolve_store_and_profile(tracking_uri, grid, profile)
-        done = write_bundle(uri, grid, profile, out, seeds_t, models)
+        done = write_bundle(uri, grid, profile, out, seeds_t, models, eps_t)
     except (BundleError, GridError, *read_errors()) as exc:
         raise fail(error_line(exc, uri, (grid,), profile)) from None
     size = out.stat().st_size / 2**20

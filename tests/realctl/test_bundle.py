@@ -238,3 +238,32 @@ def test_no_models_leaves_frozenlake_runs_whole(source, tmp_path):
     target = _fresh(tmp_path, source)
     assert _import(lean, target).exit_code == 0
     assert all(TAG_MODELS_LEFT_OUT not in r.data.tags for r in _finished(target).values())
+
+
+def test_bundles_of_eps_batches_hold_only_those_real_runs(source, tmp_path):
+    """`--eps` picks REAL runs by eps (the baseline has none); with `--seeds` both must hold,
+    and the batches import beside a bundle of the rest to the whole store."""
+    picked = tmp_path / "eps.tar.gz"
+    res = _bundle(source.uri, picked, "frozenlake", "paper", "--eps", "0.3,0.9", "--seeds", "0-1")
+    assert res.exit_code == 0, res.output
+    target = _fresh(tmp_path, source)
+    assert _import(picked, target).exit_code == 0
+    got = {
+        (r.data.tags[schema.TAG_EPS], r.data.tags[schema.TAG_SEED])
+        for r in _finished(target).values()
+    }
+    want = {
+        (r.data.tags[schema.TAG_EPS], r.data.tags[schema.TAG_SEED])
+        for r in _finished(source.uri).values()
+        if r.data.tags[schema.TAG_EPS] in ("0.3", "0.9") and r.data.tags[schema.TAG_SEED] in "01"
+    }
+    assert got == want and {e for e, _ in got} == {"0.3", "0.9"}
+    rest = tmp_path / "rest.tar.gz"
+    assert _bundle(source.uri, rest).exit_code == 0
+    assert _import(rest, target).exit_code == 0
+    assert set(_finished(target)) == set(_finished(source.uri))
+    for eps, msg in (("0.5", "no FINISHED runs at eps 0.5"), ("2", "--eps[0]: must be in [0, 1]")):
+        res = _bundle(source.uri, tmp_path / "none.tar.gz", "frozenlake", "paper", "--eps", eps)
+        assert res.exit_code == 2 and msg in res.output, res.output
+        assert len(res.output.strip().splitlines()) == 1
+    assert not (tmp_path / "none.tar.gz").exists()
