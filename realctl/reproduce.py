@@ -752,8 +752,10 @@ def reproduce(
     echo: Callable[[str], None] = print,
     make_display: Callable[[str, int], Any] | None = None,
     precision: str | None = None,
+    report_grids: Sequence[str] | None = None,
 ) -> ReproduceOutcome:
-    """Run every grid of ``profile`` (resuming: FINISHED cells are skipped), then `report_all`.
+    """Run every grid of ``profile`` (resuming: FINISHED cells are skipped), then `report_all`
+    (of ``report_grids`` alone when given, as `report all --grids`; None: the whole store).
 
     Prints the plan with its ETA first. Returns code 130 at once if a grid was interrupted
     (Ctrl-C / SIGTERM: running cells are marked KILLED, rerun to resume); failed cells are
@@ -794,7 +796,13 @@ def reproduce(
             return outcome
     run_robustness(exps, profile, grids, tracking_uri, echo, version, jobs=jobs)
     outcome.report = report_all(
-        tracking_uri, profile, out, band=band, config=config, report_version=version
+        tracking_uri,
+        profile,
+        out,
+        band=band,
+        config=config,
+        report_version=version,
+        grids=report_grids,
     )
     if outcome.failed:
         outcome.code = 1

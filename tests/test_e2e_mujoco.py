@@ -71,7 +71,9 @@ def test_report_all_draws_each_task_against_real_samples_with_its_claim(mj_store
     assert {f"{g}-eps0" for g in GRIDS} <= set(claims["id"])
     report = (out / "REPORT.md").read_text()
     assert "InvertedDoublePendulum-v5 (MuJoCo)" in report
-    assert "fig4: skipped" in report  # the thesis's grids were not run: noted
+    # --grids reports the named grids alone, as `report all --grids`: no note on the thesis's.
+    assert "fig4: skipped" not in report and "frozenlake" not in report
+    assert set(claims["grid"]) == set(GRIDS)
     assert "### InvertedPendulum (`inverted_pendulum`)" in report  # the robustness section
     # The aggregate over the two tasks that ran, each run scored against its task's range.
     assert "## Aggregate over tasks" in report

@@ -35,7 +35,9 @@ def reproduce(
     grids: Annotated[
         str | None,
         typer.Option(
-            "--grids", help="Comma list of grids to run (default: frozenlake,cartpole,pendulum)."
+            "--grids",
+            help="Comma list of grids to run and report (default: frozenlake,cartpole,pendulum, "
+            "then a report of every grid in the store).",
         ),
     ] = None,
     out: Annotated[
@@ -81,6 +83,7 @@ def reproduce(
             config=config,
             echo=typer.echo,
             precision=precision,
+            report_grids=names if grids else None,  # named: report those, as `report all --grids`
         )
     except KeyboardInterrupt:  # between grids or while reporting: the runner had no handler
         typer.echo("interrupted; run the same command again to resume", err=True)
