@@ -255,7 +255,8 @@ def test_bundles_of_eps_batches_hold_only_those_real_runs(source, tmp_path):
     want = {
         (r.data.tags[schema.TAG_EPS], r.data.tags[schema.TAG_SEED])
         for r in _finished(source.uri).values()
-        if r.data.tags[schema.TAG_EPS] in ("0.3", "0.9") and r.data.tags[schema.TAG_SEED] in "01"
+        if r.data.tags[schema.TAG_EPS] in ("0.3", "0.9")
+        and r.data.tags[schema.TAG_SEED] in ("0", "1")
     }
     assert got == want and {e for e, _ in got} == {"0.3", "0.9"}
     rest = tmp_path / "rest.tar.gz"
