@@ -101,15 +101,6 @@ def _run_record(c, run) -> tuple[dict[str, Any], int]:
     return record, points
 
 
-def _run_eps(run) -> float | None:
-    """The run's eps; None for the baseline or a run without the tag."""
-    text = run.data.tags.get(schema.TAG_EPS, schema.EPS_NONE)
-    try:
-        return schema.parse_eps(text)
-    except ValueError:
-        return None
-
-
 def write_bundle(
     uri: str,
     grid: str,
@@ -133,7 +124,9 @@ def write_bundle(
         for r in store.search_cell_runs(c, exp_id)
         if r.info.status == "FINISHED"
         and (seeds is None or int(r.data.tags.get(schema.TAG_SEED, -1)) in seeds)
-        and (eps is None or _run_eps(r) in eps)
+        and (
+            eps is None or schema.parse_eps(r.data.tags.get(schema.TAG_EPS, schema.EPS_NONE)) in eps
+        )
     ]
     if not runs:
         which = "" if seeds is None else f" of seeds {', '.join(map(str, seeds))}"
