@@ -101,6 +101,7 @@ _FROZENLAKE_CHOICES = (
     "adversary_bootstrap",
     "learned_eval_start",
     "numerics",
+    "adversary_kind",
 )
 
 
@@ -125,6 +126,7 @@ _CONTINUOUS_CHOICES = (
     "adversary_baseline",
     "cut_bootstrap",
     "model_action",
+    "adversary_kind",
 )
 # The continuous nets `prelu` may name (the dynamics members stay ReLU, as in the authors' code).
 PRELU_NETS: tuple[str, ...] = ("policy", "critic", "adversary", "reward")
@@ -191,6 +193,13 @@ class FrozenLakeConfig:
     # kernels for this CPU, whose sums differ in order by CPU kind; the learning amplifies that,
     # so the curves differ between an AVX-512 Intel and an AVX2 AMD). Not in the thesis.
     numerics: Literal["portable", "native"] = "portable"
+    # Who picks the member (real/adversary.py): "q_table" (the thesis's: a Q table over
+    # (s, a, member), learned on -r), "critic_min" (the member whose p_m(.|s,a) gives the lowest
+    # r + gamma V(s') under the main player's current Q table: the exact inner minimisation,
+    # nothing learned) or "scorer" (a learned value of next states that scores each member's
+    # p_m(.|s,a), so the choice does not depend on the members' order). eps mixes in uniform
+    # picks for every kind. Not in the thesis but "q_table".
+    adversary_kind: Literal["q_table", "critic_min", "scorer"] = "q_table"
 
     def __post_init__(self) -> None:
         _check_common(self)
@@ -310,6 +319,13 @@ class ContinuousConfig:
     # policy's and the critic's parameters (CleanRL's and SB3's 0.5). None: no clipping (the
     # thesis). A candidate of the pre-registered test in docs/REPRODUCTION.md.
     ppo_max_grad_norm: float | None = None
+    # Who picks the member (real/adversary.py): "reinforce" (the thesis's: an MLP over (s, a)
+    # giving one logit per member index, trained by REINFORCE), "critic_min" (the member whose
+    # predicted next state the main player's critic values lowest: the exact inner minimisation
+    # over the ensemble, nothing learned) or "scorer" (one shared MLP scores each member's
+    # predicted outcome, trained by the same REINFORCE signal; the members' order does not
+    # matter). eps mixes in uniform picks for every kind. Not in the thesis but "reinforce".
+    adversary_kind: Literal["reinforce", "critic_min", "scorer"] = "reinforce"
 
     def __post_init__(self) -> None:
         _check_common(self)

@@ -29,13 +29,15 @@ import numpy as np
 import torch
 from torch import nn
 
-from real.adversary import Adversary
+from real.adversary import Adversary, CriticMinAdversary, ScorerAdversary
 from real.config import ContinuousConfig
 from real.continuous_envs import evaluate, make_env, spec, to_env_action, to_model_action
 from real.diagnostics import (
+    WorstPersistence,
     continuous_picks_worst,
     ensemble_disagreement,
     member_values,
+    pick_worst_rate,
     signal_share,
     subsample,
 )
@@ -48,6 +50,7 @@ from real.rng import Rngs
 from real.sink import MetricsSink, RunOutcome
 
 DIAGNOSTIC_POINTS = 2000  # imagined (s, a) rows, taken evenly, for adversary/picks_worst
+PROBE_POINTS = 500  # the first iteration's real (s, a) rows, for adversary/worst_persistence
 
 
 def resolve_device(name: str) -> torch.device:
@@ -161,7 +164,7 @@ def build_agent(
     dev: torch.device | None = None,
     *,
     adversary: bool | None = None,
-) -> tuple[DeterministicEnsemble, RewardNet, PPO, Adversary | None]:
+) -> tuple[DeterministicEnsemble, RewardNet, PPO, AnyAdversary | None]:
     """The cell's networks, initialised from `gen` in a fixed order (models, reward net, PPO,
     adversary), so a seed gives the same weights wherever they are built (run, bench).
 
@@ -212,23 +215,43 @@ def build_agent(
         target_kl=cfg.ppo_target_kl,
         max_grad_norm=cfg.ppo_max_grad_norm,
     )
-    adv = None
+    adv: AnyAdversary | None = None
     if adversary if adversary is not None else cfg.variant == "real":
-        adv = Adversary(
-            sp.obs_dim,
-            sp.act_dim,
-            cfg.n_members,
-            cfg.adversary_hidden,
-            eps=cfg.eps,
-            lr=cfg.adversary_lr,
-            epochs=cfg.adversary_epochs,
-            minibatch=cfg.ppo_minibatch,
-            generator=gen,
-            device=dev,
-            l2_input=cfg.l2_inputs,
-            act=activation(cfg, "adversary"),
-        )
+        adv = build_adversary(cfg, ensemble, ppo, gen, dev)
     return ensemble, reward_net, ppo, adv
+
+
+AnyAdversary = Adversary | CriticMinAdversary
+
+
+def build_adversary(
+    cfg: ContinuousConfig,
+    ensemble: DeterministicEnsemble,
+    ppo: PPO,
+    gen: torch.Generator,
+    dev: torch.device,
+) -> AnyAdversary:
+    """The adversary of `cfg.adversary_kind` (real/adversary.py); critic_min draws no weights."""
+    sp = spec(cfg.env)
+    if cfg.adversary_kind == "critic_min":
+        return CriticMinAdversary(
+            cfg.env, ensemble, ppo.value, cfg.n_members, eps=cfg.eps, generator=gen
+        )
+    kw = dict(
+        eps=cfg.eps,
+        lr=cfg.adversary_lr,
+        epochs=cfg.adversary_epochs,
+        minibatch=cfg.ppo_minibatch,
+        generator=gen,
+        device=dev,
+        l2_input=cfg.l2_inputs,
+        act=activation(cfg, "adversary"),
+    )
+    if cfg.adversary_kind == "scorer":
+        return ScorerAdversary(
+            ensemble, sp.obs_dim, sp.act_dim, cfg.n_members, cfg.adversary_hidden, **kw
+        )
+    return Adversary(sp.obs_dim, sp.act_dim, cfg.n_members, cfg.adversary_hidden, **kw)
 
 
 # A value of these that is NaN or infinite ends the run at that iteration (`RunOutcome`): a
@@ -250,8 +273,8 @@ def run_continuous(cfg: ContinuousConfig, sink: MetricsSink, rngs: Rngs) -> RunO
     loss in standardised units: MSE, Gaussian members' NLL), model/disagreement,
     ppo/policy_loss, ppo/value_loss, ppo/entropy, ppo/kl (approximate KL between the policy
     before and after the iteration's update), ppo/steps (its minibatch steps),
-    adversary/choice_k, adversary/loss, adversary/picks_worst(_random) and
-    adversary/signal_share ("real" only;
+    adversary/choice_k, adversary/loss (learned kinds), adversary/picks_worst(_random,
+    _sampled), adversary/worst_persistence and adversary/signal_share ("real" only;
     real/diagnostics.py), time/<phase> (when cfg.log_timing). The first iteration where one of
     DIVERGENCE_KEYS is non-finite is logged and is the last: the returned `RunOutcome` says
     so. `cfg.precision` "auto" is
@@ -300,6 +323,9 @@ def run_continuous(cfg: ContinuousConfig, sink: MetricsSink, rngs: Rngs) -> RunO
             lap("collect")
             assert buf.data is not None
             obs, act, nxt, rew = buf.data
+            if it == 1:  # fixed probe (s, a) rows for adversary/worst_persistence: draws nothing
+                probe = subsample(len(obs), PROBE_POINTS)
+                persistence = WorstPersistence(obs[probe], act[probe])
             model_loss, reward_loss = fitter.fit(*fit_rows(cfg, buf.data))
             disagreement = ensemble_disagreement(ensemble, obs, act)
             lap("model_fit")
@@ -316,6 +342,14 @@ def run_continuous(cfg: ContinuousConfig, sink: MetricsSink, rngs: Rngs) -> RunO
                 model_action=cfg.model_action,
             )
             lap("imagination")
+            if adversary is not None:
+                # The members' values under the critic the iteration's picks were made with
+                # (before PPO changes it): what adversary/picks_worst_sampled scores them by.
+                n = im.rollouts.n
+                rows = subsample(n, DIAGNOSTIC_POINTS)
+                p_obs = im.rollouts.obs.reshape(n, -1)[rows]
+                p_act = im.env_action.reshape(n, -1)[rows]
+                values_at_pick = member_values(cfg.env, ensemble, ppo.value, p_obs, p_act)
             adv, ret = ppo.advantages(im.rollouts)
             losses = ppo.update(im.rollouts, adv, ret)
             lap("ppo")
@@ -324,22 +358,31 @@ def run_continuous(cfg: ContinuousConfig, sink: MetricsSink, rngs: Rngs) -> RunO
                 assert im.member is not None and im.from_policy is not None
                 r = im.rollouts
                 n = r.n
-                metrics["adversary/loss"] = adversary.update(
+                adv_loss = adversary.update(
                     r.obs.reshape(n, -1),
                     im.env_action.reshape(n, -1),
                     im.member.reshape(n),
                     im.from_policy.reshape(n),
                     adversary_signal(cfg, adv, ret).reshape(n),
                 )
+                if adv_loss is not None:
+                    metrics["adversary/loss"] = adv_loss
                 for k, f in enumerate(im.member_fractions(cfg.n_members)):
                     metrics[f"adversary/choice_{k}"] = f
-                rows = subsample(n, DIAGNOSTIC_POINTS)
-                p_obs, p_act = r.obs.reshape(n, -1)[rows], im.env_action.reshape(n, -1)[rows]
                 values = member_values(cfg.env, ensemble, ppo.value, p_obs, p_act)
                 worst, worst_random = continuous_picks_worst(values, adversary.probs(p_obs, p_act))
                 if np.isfinite(worst):
                     metrics["adversary/picks_worst"] = worst
                     metrics["adversary/picks_worst_random"] = worst_random
+                made = im.member.reshape(n)[rows].cpu().numpy()
+                sampled = pick_worst_rate(np.eye(cfg.n_members)[made], values_at_pick)
+                if np.isfinite(sampled):
+                    metrics["adversary/picks_worst_sampled"] = sampled
+                persist = persistence.update(
+                    member_values(cfg.env, ensemble, ppo.value, *persistence.probes)
+                )
+                if np.isfinite(persist):
+                    metrics["adversary/worst_persistence"] = persist
                 scale = adversary_signal_scale(cfg, adv, ret)
                 share = signal_share(values, cfg.gamma, scale)
                 if np.isfinite(share):
@@ -386,7 +429,8 @@ def run_continuous(cfg: ContinuousConfig, sink: MetricsSink, rngs: Rngs) -> RunO
         # The critic outputs standardised values: V = out * ret_std + ret_mean.
         "critic_ret_mean": ppo.ret_stat.mean,
         "critic_ret_std": ppo.ret_stat.std,
-        "adversary": cpu(adversary.net) if adversary is not None else {},
+        # critic_min has no weights: its pick is a function of the critic and the models.
+        "adversary": cpu(adversary.net) if isinstance(adversary, Adversary) else {},
         "models": cpu(ensemble),
         "reward_net": cpu(reward_net),
     }

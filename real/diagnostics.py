@@ -26,6 +26,17 @@ Definitions (logged every iteration):
   ``adversary/picks_worst_random`` is the same rate for a uniformly random pick, computed the
   same way (1/N when one member is worst everywhere): the level an adversary without
   information reaches.
+- ``adversary/picks_worst_sampled``: the same rate for the members the adversary actually
+  used (eps mixed in; continuous: the member that carried out each of the iteration's
+  imagined steps at the same points; FrozenLake: the eps-greedy policy's pick probabilities,
+  (1 - eps) x greedy + eps / N). Where the greedy pick is the policy's intent, this is what
+  the main player met.
+- ``adversary/worst_persistence``: at fixed probe points (FrozenLake: every non-terminal
+  (s, a); continuous: 500 of the first iteration's real (s, a), taken evenly), the fraction
+  whose worst member is the same as at the previous iteration (points where either
+  iteration's worst is tied left out; NaN at the first iteration). A uniformly redrawn ranking
+  gives 1/N. An adversary that learns which member *index* is worst can do better than chance
+  only as far as this is above 1/N.
 - ``adversary/signal_share`` (continuous): at the same points, the std over members of
   gamma * V(s'_k), the part of the main player's one-step target the pick can change, divided
   by the std of the adversary's REINFORCE signal over the batch (`signal_share`). The signal
@@ -132,6 +143,49 @@ def tabular_picks_worst(
     return pick_worst_rate(greedy, values), pick_worst_rate(uniform, values)
 
 
+def tabular_adversary_scores(
+    kind: str,
+    q_main: np.ndarray,
+    q_adv: np.ndarray,
+    model_probs: np.ndarray,
+    terminal: np.ndarray,
+    reward: np.ndarray,
+    gamma: float,
+    w_adv: np.ndarray | None = None,
+) -> np.ndarray:
+    """FrozenLake: what the adversary of `kind` takes the argmax of at each (s, a): (S, A, N).
+
+    "q_table": q_adv itself; "critic_min": minus `tabular_member_values` (the worst member
+    scores highest); "scorer": sum_s' p_m(s'|s,a) w_adv[s'] (real/planners/q_learning.py).
+    """
+    if kind == "q_table":
+        return np.asarray(q_adv, dtype=np.float64)
+    if kind == "critic_min":
+        return -tabular_member_values(q_main, model_probs, terminal, reward, gamma)
+    if kind == "scorer":
+        assert w_adv is not None
+        return np.einsum("nsat,t->san", np.asarray(model_probs, dtype=np.float64), w_adv)
+    raise ValueError(f"unknown adversary kind {kind!r}")
+
+
+def tabular_sampled_picks_worst(
+    q_main: np.ndarray,
+    scores: np.ndarray,
+    model_probs: np.ndarray,
+    terminal: np.ndarray,
+    reward: np.ndarray,
+    gamma: float,
+    eps: float,
+) -> float:
+    """FrozenLake ``adversary/picks_worst_sampled``: `tabular_picks_worst`'s rate for the
+    eps-greedy pick, (1 - eps) x greedy(scores) + eps / N, over non-terminal (s, a)."""
+    keep = ~np.asarray(terminal, dtype=bool)
+    values = tabular_member_values(q_main, model_probs, terminal, reward, gamma)[keep]
+    n = values.shape[-1]
+    greedy = greedy_pick_probs(np.asarray(scores)[keep].reshape(-1, n))
+    return pick_worst_rate((1.0 - eps) * greedy + eps / n, values.reshape(-1, n))
+
+
 def prediction_spread(means: np.ndarray, scale: np.ndarray) -> float:
     """Continuous ``model/disagreement``: means (E, B, o) members' predictions, scale (o,) the
     target std -> mean over rows and dims of std over members (ddof 0) / scale."""
@@ -154,6 +208,22 @@ def subsample(n: int, max_points: int) -> slice:
 
 
 @torch.no_grad()
+def member_values_tensor(
+    env: str,
+    ensemble,
+    value_fn: Callable[[torch.Tensor], torch.Tensor],
+    obs: torch.Tensor,
+    act: torch.Tensor,
+) -> torch.Tensor:
+    """`member_values` as a float tensor (P, E) on the rows' device."""
+    pred = ensemble.forward_all(obs, act)  # (E, P, o)
+    e, p, o = pred.shape
+    flat = pred.reshape(e * p, o)
+    v = value_fn(flat).float()
+    v = torch.where(termination(env, flat), torch.zeros_like(v), v)
+    return v.reshape(e, p).T
+
+
 def member_values(
     env: str,
     ensemble,
@@ -165,14 +235,10 @@ def member_values(
 
     At each (obs, act) row ((P, o), (P, a) env actions), `value_fn` ((K, o) -> (K,), the critic)
     of member k's predicted next state (Gaussian members: its mean); a state the env's known
-    termination function ends counts 0.
+    termination function ends counts 0. (The shared reward net reads (s, a), so r is the same
+    for every member and leaves the ranking to V.)
     """
-    pred = ensemble.forward_all(obs, act)  # (E, P, o)
-    e, p, o = pred.shape
-    flat = pred.reshape(e * p, o)
-    v = value_fn(flat).float()
-    v = torch.where(termination(env, flat), torch.zeros_like(v), v)
-    return v.reshape(e, p).T.cpu().numpy()
+    return member_values_tensor(env, ensemble, value_fn, obs, act).cpu().numpy()
 
 
 def continuous_picks_worst(values: np.ndarray, adversary_probs) -> tuple[float, float]:
@@ -205,3 +271,28 @@ def signal_share(values: np.ndarray, gamma: float, signal_std: float) -> float:
         return float("nan")
     spread = gamma * np.asarray(values, dtype=np.float64).std(-1)
     return float(spread.mean() / signal_std)
+
+
+def unique_worst(values: np.ndarray) -> np.ndarray:
+    """values (P, N) -> (P,) int: the member valued lowest, -1 where the lowest is tied."""
+    values = np.asarray(values, dtype=np.float64)
+    worst = values <= values.min(-1, keepdims=True) + WORST_TOL
+    return np.where(worst.sum(-1) == 1, values.argmin(-1), -1)
+
+
+class WorstPersistence:
+    """``adversary/worst_persistence`` over fixed probe points: `update(values)` with the
+    iteration's (P, N) `member_values` at `probes` -> the share of points whose unique worst
+    member is the previous iteration's (NaN at the first call or with no comparable point)."""
+
+    def __init__(self, *probes) -> None:
+        self.probes = probes
+        self.previous: np.ndarray | None = None
+
+    def update(self, values: np.ndarray) -> float:
+        now = unique_worst(values)
+        before, self.previous = self.previous, now
+        if before is None:
+            return float("nan")
+        both = (now >= 0) & (before >= 0)
+        return float((now[both] == before[both]).mean()) if both.any() else float("nan")

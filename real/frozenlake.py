@@ -29,6 +29,11 @@ Metrics, all at step = real samples before the iteration:
   (s, a)) and, REAL only, ``adversary/picks_worst`` / ``adversary/picks_worst_random`` (how often
   the greedy / a random adversary picks the member worst for the main player):
   real/diagnostics.py. NaN values are not logged.
+  ``adversary/picks_worst_sampled`` (the eps-greedy pick's rate) and
+  ``adversary/worst_persistence`` (how often each (s, a)'s worst member stays the same from one
+  iteration to the next) say what the adversary's choices meet. ``adversary_kind`` picks who
+  chooses (real/planners/q_learning.py); for "critic_min" and "scorer" q_adv holds the kind's
+  scores at the evaluation point (its argmax is the pick), recomputed before every evaluation.
 - ``model/loss`` and ``adversary/choice_0..N-1`` describe the preceding iteration's fit and
   imagination, so they start at step 100: there is no fit or imagination before step 0. The
   choice keys (fraction of imagined transitions carried out by each member) are logged only for
@@ -47,7 +52,14 @@ import gymnasium as gym
 import numpy as np
 
 from real.config import FrozenLakeConfig
-from real.diagnostics import js_disagreement, tabular_picks_worst
+from real.diagnostics import (
+    WorstPersistence,
+    js_disagreement,
+    tabular_adversary_scores,
+    tabular_member_values,
+    tabular_picks_worst,
+    tabular_sampled_picks_worst,
+)
 from real.envs import frozenlake_facts, frozenlake_true_probs, make_frozenlake
 from real.models.categorical import CategoricalEnsemble
 from real.planners.q_learning import choose_action, greedy_return, q_learning_episodes
@@ -113,6 +125,9 @@ def run_frozenlake(cfg: FrozenLakeConfig, sink: MetricsSink, rngs: Rngs) -> None
 
     q_main = np.zeros((n_s, n_a))
     q_adv = np.zeros((n_s, n_a, n_m))
+    kind = cfg.adversary_kind
+    w_adv = np.zeros(n_s)  # the scorer's own values of next states (unused by other kinds)
+    persistence = WorstPersistence()
     lowest = cfg.argmax_ties == "lowest"
     model = CategoricalEnsemble(
         n_s,
@@ -155,6 +170,12 @@ def run_frozenlake(cfg: FrozenLakeConfig, sink: MetricsSink, rngs: Rngs) -> None
     for i in range(n_iter):
         samples = i * cfg.steps_per_iter
         # -- 1. evaluate the current tables and models
+        if adversarial and kind != "q_table":
+            # The kind's scores as a table, so the learned-env evaluation, the diagnostics and
+            # the artifacts read every kind as they read the Q table (argmax = its pick).
+            q_adv = tabular_adversary_scores(
+                kind, q_main, q_adv, model_probs, facts.terminal, facts.reward, cfg.gamma, w_adv
+            )
         eval_starts = None  # learned env: from S, or (authors) like imagination's starts
         if eval_start_rng is not None and len(buf):
             n_ev = cfg.eval_episodes
@@ -215,6 +236,15 @@ def run_frozenlake(cfg: FrozenLakeConfig, sink: MetricsSink, rngs: Rngs) -> None
             if np.isfinite(worst):  # NaN: no (s, a) where the members' values differ
                 metrics["adversary/picks_worst"] = worst
                 metrics["adversary/picks_worst_random"] = worst_random
+                metrics["adversary/picks_worst_sampled"] = tabular_sampled_picks_worst(
+                    q_main, q_adv, model_probs, facts.terminal, facts.reward, cfg.gamma, cfg.eps
+                )
+            values = tabular_member_values(
+                q_main, model_probs, facts.terminal, facts.reward, cfg.gamma
+            )[~facts.terminal]
+            persist = persistence.update(values.reshape(-1, n_m))
+            if np.isfinite(persist):
+                metrics["adversary/worst_persistence"] = persist
         sink.log_metrics(metrics, step=samples)
         if samples in snapshots:
             sink.log_artifact(f"frozenlake_{samples}.npz", artifact(samples))
@@ -254,6 +284,8 @@ def run_frozenlake(cfg: FrozenLakeConfig, sink: MetricsSink, rngs: Rngs) -> None
             max_steps=cfg.max_episode_steps,
             lowest_ties=lowest,
             separate_bootstrap=cfg.adversary_bootstrap == "separate",
+            adversary_kind=kind,
+            w_adv=w_adv,
         )
         after_iter = {"model/loss": loss}
         if adversarial:

@@ -43,7 +43,10 @@ CONFIG_CLASSES: dict[str, type] = {
     "probe": ProbeConfig,
 }
 GRID_KEYS = ("env", "eps", "baselines", "seeds", "params", "sweep", "sweep_mode", "description")
-PROFILE_KEYS = ("description", "robustness")
+# A profile's own keys beside its grids: `extends` names the profile it starts from (its
+# grids' overrides and robustness tables, params merged key by key, this profile's winning);
+# `params` sets config fields for every grid whose config has them (under each grid's own params).
+PROFILE_KEYS = ("description", "robustness", "extends", "params")
 ROBUSTNESS_KEYS = ("sweep", "grid2d", "episodes", "seed", "claim_eps")
 PROFILE_GRID_KEYS = ("eps", "baselines", "seeds", "params", "sweep", "sweep_mode")
 # How a grid's [sweep] lists become combinations (each one a set of cells, like an eps value):
@@ -142,6 +145,7 @@ ADDED_FIELDS: dict[str, dict[str, Any]] = {
         "adversary_bootstrap": "next_action",
         "learned_eval_start": "start",
         "numerics": "native",
+        "adversary_kind": "q_table",
     },
     # (precision, added later too, is an execution field: never hashed, see EXECUTION_FIELDS.)
     "continuous": {
@@ -154,6 +158,7 @@ ADDED_FIELDS: dict[str, dict[str, Any]] = {
         "adversary_baseline": "advantage",
         "cut_bootstrap": "next_value",
         "model_action": "clipped",
+        "adversary_kind": "reinforce",
         "prelu": (),
         "critic_lr": None,
         "entropy_coef": 0.0,
@@ -244,10 +249,13 @@ def hashed_fields(env: str, config: Any) -> dict[str, Any]:
     """The config fields that identify a cell: all but execution settings, and but fields added
     after CELL_SCHEMA 1 that hold their neutral value (ADDED_FIELDS)."""
     added = ADDED_FIELDS.get(_family(env), {})
+    # A baseline has no adversary: which kind the profile names is not part of what it is, so
+    # a kind profile's baseline is the same cell as its base profile's.
+    unused = ("adversary_kind",) if getattr(config, "variant", "real") == "mean" else ()
     return {
         k: v
         for k, v in dataclasses.asdict(config).items()
-        if k not in EXECUTION_FIELDS and not (k in added and v == added[k])
+        if k not in EXECUTION_FIELDS and k not in unused and not (k in added and v == added[k])
     }
 
 
@@ -447,6 +455,8 @@ def parse(raw: dict[str, Any], source: str = "experiments.toml") -> Experiments:
     descriptions: dict[str, str] = {}
     robust_base = _parse_robustness(raw.get("robustness"), "robustness", source, grids)
     robust_profiles: dict[str, dict[str, dict[str, Any]]] = {}
+    own: dict[str, dict[str, dict[str, Any]]] = {}
+    bases: dict[str, str] = {}
     for pname, praw in profiles_raw.items():
         where = f"profiles.{pname}"
         praw = _table(praw, where, source)
@@ -455,15 +465,30 @@ def parse(raw: dict[str, Any], source: str = "experiments.toml") -> Experiments:
         robust_profiles[pname] = _parse_robustness(
             praw.get("robustness"), f"{where}.robustness", source, grids
         )
+        if "extends" in praw:
+            base = praw["extends"]
+            if not isinstance(base, str) or base not in profiles_raw.keys() | {"paper"}:
+                names = sorted(profiles_raw.keys() | {"paper"})
+                raise GridError(source, f"{where}.extends", _unknown("profile", str(base), names))
+            bases[pname] = base
+        shared = _table(praw.get("params", {}), f"{where}.params", source)
         prof: dict[str, dict[str, Any]] = {}
-        for gname, over in praw.items():
-            if gname in PROFILE_KEYS:
-                continue
+        for gname in grids:
+            over = dict(_table(praw.get(gname, {}), f"{where}.{gname}", source))
             gwhere = f"{where}.{gname}"
-            over = _table(over, gwhere, source)
             _check_keys(over, PROFILE_GRID_KEYS, gwhere, source)
-            prof[gname] = _parse_lists(over, gwhere, source, grids[gname].env)
-        profiles[pname] = prof
+            fields = {f.name for f in dataclasses.fields(CONFIG_CLASSES[grids[gname].env])}
+            mine = {k: v for k, v in shared.items() if k in fields}
+            if mine:
+                over["params"] = {**mine, **over.get("params", {})}
+            if over:
+                prof[gname] = _parse_lists(over, gwhere, source, grids[gname].env)
+        own[pname] = prof
+        every = set().union(*(dataclasses.fields(c) for c in CONFIG_CLASSES.values()))
+        for key in shared.keys() - {f.name for f in every}:
+            raise GridError(source, f"{where}.params.{key}", "is not a field of any grid's config")
+    for pname in own:
+        profiles[pname] = _extended(pname, own, bases, robust_profiles, source)
     exps = Experiments(source, grids, profiles, descriptions, robust_base, robust_profiles)
     # Expand every grid under every profile now, so a bad value anywhere fails before any run.
     for pname in profiles:
@@ -472,6 +497,39 @@ def parse(raw: dict[str, Any], source: str = "experiments.toml") -> Experiments:
             if grids[gname].env in ROBUST_DEFAULTS:
                 exps.robustness(gname, pname)
     return exps
+
+
+def _extended(
+    pname: str,
+    own: dict[str, dict[str, dict[str, Any]]],
+    bases: dict[str, str],
+    robust: dict[str, dict[str, dict[str, Any]]],
+    source: str,
+) -> dict[str, dict[str, Any]]:
+    """Profile `pname`'s grid overrides with its `extends` chain applied (the base's first,
+    params merged key by key); fills in the robustness tables it inherits. A cycle is an error."""
+    chain = [pname]
+    while chain[-1] in bases:
+        nxt = bases[chain[-1]]
+        if nxt in chain:
+            loop = " -> ".join([*chain, nxt])
+            raise GridError(
+                source, f"profiles.{pname}.extends", f"profiles extend in a circle: {loop}"
+            )
+        chain.append(nxt)
+    merged: dict[str, dict[str, Any]] = {}
+    for name in reversed(chain):  # the root first, pname last
+        for gname, over in own.get(name, {}).items():
+            cur = dict(merged.get(gname, {}))
+            params = {**cur.get("params", {}), **over.get("params", {})}
+            cur.update(over)
+            if params:
+                cur["params"] = params
+            merged[gname] = cur
+    for name in chain[1:]:  # the nearest base's robustness table wins
+        for gname, table in robust.get(name, {}).items():
+            robust[pname].setdefault(gname, table)
+    return merged
 
 
 def _parse_robustness(

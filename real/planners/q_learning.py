@@ -30,6 +30,18 @@ its own eps-greedy draw in s' made *before* the main table's update, and the act
 in s' is drawn again after it (one more uniform per step). Both switches are plain scalar
 arguments of the compiled loops: one branch each, no recompilation.
 
+Other adversaries (`adversary_kind`; real/adversary.py says why). ``critic_min`` picks, by the same
+eps-greedy rule, the member maximising -sum_s' p_m(s'|s,a) (r(s') + gamma max_b q[s', b]) (0 for
+the bootstrap at terminal s') under the main table as it is at that step: the exact inner
+minimisation over the members, nothing learned. ``scorer`` learns a table w_adv[s'] of its own
+(the adversary's value of arriving in s', on reward -r) and scores member m by
+sum_s' p_m(s'|s,a) w_adv[s']; its update after each transition to s2:
+
+    w_adv[s2] += lr * (-r + gamma * max_k sum_s'' p_k(s''|s2,a') w_adv[s''] - w_adv[s2])
+
+(bootstrap dropped at terminal s2). Both read a member only through its p_m(.|s,a), so
+reordering the members changes nothing; q_adv is left alone by them.
+
 The model in imagination: ``cum_probs`` (M, S, A, S) holds cumulative next-state probabilities of
 M members. With an adversary, the member of each transition is its eps-greedy choice; without one
 (M must be 1) the single table is used: the "mean" baseline passes the ensemble-mean probabilities,
@@ -41,6 +53,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+# Who picks the member in imagination (FrozenLakeConfig.adversary_kind), by index in the loop.
+ADV_KINDS: tuple[str, ...] = ("q_table", "critic_min", "scorer")
 UNIFORMS_PER_STEP = 3  # main's next action, adversary's member, next state (+1: separate a')
 _POOL = 1 << 16  # uniforms drawn at a time for imagination
 
@@ -120,14 +134,23 @@ def _imagine(
     first_episode: int,
     lowest_ties: bool,
     separate_bootstrap: bool,
+    adv_kind: int,
+    probs: np.ndarray,
+    w_adv: np.ndarray,
 ) -> int:
     """Run episodes first_episode, ... while `uniforms` surely suffices for a whole episode;
     return the index of the first episode not run.
 
-    Shapes as flattened 2-d tables: q_main (S, A), q_adv (S*A, M), cum_probs (M*S*A, S).
+    Shapes as flattened 2-d tables: q_main (S, A), q_adv (S*A, M), cum_probs and probs
+    (M*S*A, S), w_adv (S,). `adv_kind` (ADV_KINDS' index): 0 the Q table q_adv, 1 critic_min,
+    2 the scorer over w_adv (module doc); probs and w_adv are read by kinds 1 and 2 only.
     """
     n_actions = q_main.shape[1]
-    n_sa = q_main.shape[0] * n_actions
+    n_states = q_main.shape[0]
+    n_sa = n_states * n_actions
+    n_members = q_adv.shape[1]
+    scores = np.zeros((1, n_members))
+    target_v = np.zeros(n_states)
     per_step = UNIFORMS_PER_STEP + 1 if separate_bootstrap else UNIFORMS_PER_STEP
     need = per_step * max_steps + 1
     j = 0
@@ -141,7 +164,21 @@ def _imagine(
             sa = s * n_actions + a
             m = 0
             if use_adversary:
-                m = _choose(q_adv, sa, eps_adv, uniforms[j], lowest_ties)
+                if adv_kind == 0:
+                    m = _choose(q_adv, sa, eps_adv, uniforms[j], lowest_ties)
+                else:
+                    if adv_kind == 1:  # the main player's one-step target of every s'
+                        for x in range(n_states):
+                            target_v[x] = reward[x]
+                            if not terminal[x]:
+                                target_v[x] += gamma * _row_max(q_main, x)
+                    for k in range(n_members):
+                        acc = 0.0
+                        row = k * n_sa + sa
+                        for x in range(n_states):
+                            acc += probs[row, x] * (w_adv[x] if adv_kind == 2 else -target_v[x])
+                        scores[0, k] = acc
+                    m = _choose(scores, 0, eps_adv, uniforms[j], lowest_ties)
             j += 1
             counts[m] += 1
             s2 = _sample(cum_probs, m * n_sa + sa, uniforms[j])
@@ -160,11 +197,24 @@ def _imagine(
             j += 1
             if not separate_bootstrap:
                 a_boot = a2
-            if use_adversary:
+            if use_adversary and adv_kind == 0:
                 target_adv = -r
                 if not done:
                     target_adv += gamma * _row_max(q_adv, s2 * n_actions + a_boot)
                 q_adv[sa, m] += lr * (target_adv - q_adv[sa, m])
+            elif use_adversary and adv_kind == 2:  # w_adv[s2]: the adversary's value of s2
+                target_adv = -r
+                if not done:
+                    best = -np.inf
+                    for k in range(n_members):
+                        acc = 0.0
+                        row = k * n_sa + s2 * n_actions + a_boot
+                        for x in range(n_states):
+                            acc += probs[row, x] * w_adv[x]
+                        if acc > best:
+                            best = acc
+                    target_adv += gamma * best
+                w_adv[s2] += lr * (target_adv - w_adv[s2])
             if done:
                 break
             s = s2
@@ -195,6 +245,8 @@ def q_learning_episodes(
     max_steps: int = 100,
     lowest_ties: bool = False,
     separate_bootstrap: bool = False,
+    adversary_kind: str = "q_table",
+    w_adv: np.ndarray | None = None,
 ) -> np.ndarray:
     """Run len(starts) imagined episodes, updating the tables in place after every transition.
 
@@ -203,8 +255,13 @@ def q_learning_episodes(
     int start states; terminal (S,) bool and reward (S,) float: the known functions of s'.
     `eps_main` is the main player's exploration, `eps_adv` the adversary's random-member
     probability. `lowest_ties` and `separate_bootstrap`: the authors' quirks (module doc).
-    Returns (M,) int64: how many transitions each member carried out.
+    `adversary_kind` (ADV_KINDS): who picks the member; "scorer" learns `w_adv` (S,) float64
+    in place (required then). Returns (M,) int64: how many transitions each member carried out.
     """
+    if adversary_kind not in ADV_KINDS:
+        raise ValueError(f"adversary_kind must be one of {ADV_KINDS}, got {adversary_kind!r}")
+    if adversary_kind == "scorer" and w_adv is None:
+        raise ValueError("the scorer adversary needs its table w_adv (S,)")
     probs = np.asarray(probs)
     n_members = probs.shape[0]
     use_adversary = q_adv is not None
@@ -218,6 +275,8 @@ def q_learning_episodes(
     counts = np.zeros(n_members, dtype=np.int64)
     n_s, n_a = q_main.shape
     cum = cumulative(probs).reshape(n_members * n_s * n_a, -1)
+    flat_probs = np.ascontiguousarray(probs, dtype=np.float64).reshape(n_members * n_s * n_a, -1)
+    w = w_adv if w_adv is not None else np.zeros(n_s)
     q_adv2 = q_adv.reshape(n_s * n_a, -1)  # a view: updates land in q_adv
     terminal = np.ascontiguousarray(terminal, dtype=np.bool_)
     reward = np.ascontiguousarray(reward, dtype=np.float64)
@@ -247,6 +306,9 @@ def q_learning_episodes(
             ep,
             bool(lowest_ties),
             bool(separate_bootstrap),
+            ADV_KINDS.index(adversary_kind),
+            flat_probs,
+            w,
         )
         if ep == last:  # a pool too small for one whole episode would loop here for ever
             raise RuntimeError(f"a pool of {pool} uniforms holds no episode of {max_steps} steps")

@@ -35,7 +35,11 @@ KEYS = {
     "ppo/steps",
     "model/disagreement",
 }
-ADVERSARY_KEYS = {"adversary/picks_worst", "adversary/picks_worst_random"}
+ADVERSARY_KEYS = {
+    "adversary/picks_worst",
+    "adversary/picks_worst_random",
+    "adversary/picks_worst_sampled",
+}
 PHASES = {"collect", "model_fit", "imagination", "ppo", "adversary", "eval"}
 
 
@@ -55,6 +59,8 @@ def test_tiny_run_logs_keys_and_a_loadable_policy(env: str) -> None:
     assert sink.curve("env/samples") == [200.0, 400.0]
     for key in ADVERSARY_KEYS:
         assert all(0.0 <= v <= 1.0 for v in sink.curve(key)), key
+    # Persistence compares an iteration's worst members with the previous iteration's.
+    assert [s for s, _ in sink.metrics["adversary/worst_persistence"]] == [2]
     share = sink.metrics["adversary/signal_share"]
     assert [s for s, _ in share] == [1, 2]
     assert all(0.0 < v < math.inf for _, v in share)

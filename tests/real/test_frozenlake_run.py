@@ -23,8 +23,18 @@ TINY = dict(
     snapshot_samples=(100,),
 )
 EVERY_POINT = ("eval/return", "eval/learned_return", "model/cosine", "model/disagreement")
-ADVERSARY_EVERY_POINT = ("adversary/picks_worst", "adversary/picks_worst_random")
-AFTER_FIRST = ("model/loss", "adversary/choice_0", "adversary/choice_1", "adversary/choice_2")
+ADVERSARY_EVERY_POINT = (
+    "adversary/picks_worst",
+    "adversary/picks_worst_random",
+    "adversary/picks_worst_sampled",
+)
+AFTER_FIRST = (
+    "model/loss",
+    "adversary/choice_0",
+    "adversary/choice_1",
+    "adversary/choice_2",
+    "adversary/worst_persistence",  # compares an iteration's worst members with the last's
+)
 
 
 def _run(seed: int, **kw: object) -> MemorySink:
@@ -54,6 +64,8 @@ def test_real_logs_keys_steps_and_artifacts() -> None:
         assert all(0.0 <= v <= 1.0 for v in sink.curve(key)), key
     # Before any imagination q_adv is all zeros: the greedy pick is a random one.
     assert sink.curve("adversary/picks_worst")[0] == sink.curve("adversary/picks_worst_random")[0]
+    assert sink.curve("adversary/picks_worst_sampled")[0] == sink.curve("adversary/picks_worst")[0]
+    assert all(0.0 <= v <= 1.0 for v in sink.curve("adversary/worst_persistence"))
     choices = np.array([sink.curve(f"adversary/choice_{m}") for m in range(3)])
     np.testing.assert_allclose(choices.sum(0), 1.0)
     assert sink.iterations == [(0, 3), (1, 3), (2, 3), (3, 3)]

@@ -324,3 +324,101 @@ def test_a_switch_to_the_authors_code_changes_the_hash():
     assert cell.key == PINNED_KEYS[("frozenlake", cell.name)]
     lowest = dataclasses.replace(cell.config, argmax_ties="lowest")
     assert dataclasses.replace(cell, config=lowest).key != cell.key
+
+
+@pytest.mark.parametrize("kind", ["critic_min", "scorer"])
+@pytest.mark.parametrize("base", ["paper", "authors", "smoke"])
+def test_an_adversary_kind_profile_is_its_base_with_the_kind_and_the_same_baselines(base, kind):
+    """`extends` + profile-wide params: the kind profile differs from its base only in REAL's
+    adversary_kind, and its baseline cells have the base profile's keys (no adversary)."""
+    import dataclasses
+
+    exps = load(ROOT / "experiments.toml")
+    for grid in ("frozenlake", "cartpole", "pendulum"):
+        new = {c.name: c for c in exps.cells(grid, f"{base}_{kind}")}
+        old = {c.name: c for c in exps.cells(grid, base)}
+        assert new.keys() == old.keys(), grid
+        for name, cell in new.items():
+            a, b = cell.config, old[name].config
+            fields = [f.name for f in dataclasses.fields(a)]
+            diff = {f: getattr(a, f) for f in fields if getattr(a, f) != getattr(b, f)}
+            assert diff == {"adversary_kind": kind}, name
+            assert (cell.key == old[name].key) == (cell.variant == "mean"), name
+
+
+def test_paper_bf16_and_fp32_are_paper_with_the_precision_and_its_keys():
+    exps = load(ROOT / "experiments.toml")
+    for precision in ("bf16", "fp32"):
+        for grid in ("cartpole", "pendulum"):
+            new = {c.name: c for c in exps.cells(grid, f"paper_{precision}")}
+            old = {c.name: c for c in exps.cells(grid, "paper")}
+            assert {n: c.key for n, c in new.items()} == {n: c.key for n, c in old.items()}
+            for name, cell in new.items():
+                assert cell.config == dataclasses_replace(old[name].config, precision=precision)
+
+
+def dataclasses_replace(cfg, **kw):
+    import dataclasses
+
+    return dataclasses.replace(cfg, **kw)
+
+
+EXTENDS = """
+[grids.fl]
+env = "frozenlake"
+eps = [0.0]
+seeds = [0, 1]
+
+[grids.fl.params]
+total_samples = 300
+
+[profiles.small]
+fl = { seeds = [0], params = { imagined_episodes = 10, model_epochs = 2 } }
+
+[profiles.smaller]
+extends = "small"
+params = { model_epochs = 1 }
+fl = { params = { eval_episodes = 5 } }
+"""
+
+
+def test_extends_merges_params_key_by_key_and_the_child_wins(tmp_path):
+    path = tmp_path / "e.toml"
+    path.write_text(EXTENDS)
+    cfg = load(path).cells("fl", "smaller")[0].config
+    assert (cfg.imagined_episodes, cfg.model_epochs, cfg.eval_episodes) == (10, 1, 5)
+    assert [c.seed for c in load(path).cells("fl", "smaller")] == [0]  # the base's seeds
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "where", "words"),
+    [
+        ('extends = "small"', 'extends = "smal"', "profiles.smaller.extends", "did you mean"),
+        (
+            "[profiles.small]\n",
+            '[profiles.small]\nextends = "smaller"\n',
+            "extends",
+            "in a circle",
+        ),
+        (
+            "params = { model_epochs = 1 }",
+            "params = { model_epoch = 1 }",
+            "profiles.smaller.params.model_epoch",
+            "not a field",
+        ),
+        (
+            "params = { model_epochs = 1 }",
+            "params = { model_epochs = 0 }",
+            "profiles.smaller.fl.params.model_epochs",
+            "> 0",
+        ),
+    ],
+)
+def test_bad_extends_or_profile_params_name_the_key(tmp_path, old, new, where, words):
+    assert old in EXTENDS
+    path = tmp_path / "e.toml"
+    path.write_text(EXTENDS.replace(old, new, 1))
+    with pytest.raises(GridError) as info:
+        load(path)
+    msg = str(info.value)
+    assert where in msg and words in msg and "\n" not in msg, msg
