@@ -603,9 +603,14 @@ def _robustness_reports(
 
 
 ADVERSARY_CAPTION = (
-    "{grid}: (a) how often the adversary's greedy pick is the member worst for the main player, "
-    "against a random pick (dashed); (b) the members' disagreement; (c) the adversary's leverage "
-    "(a's gap) against disagreement. Not in the thesis (real/diagnostics.py)."
+    "{grid}: (a) how often the adversary's greedy pick (solid) and the members it actually used "
+    "(dotted, eps mixed in) are the member worst for the main player, against a random pick "
+    "(dashed); (b) the members' disagreement; (c) the greedy rate minus the random rate against "
+    "disagreement (r: Pearson's over the runs' points). The table: per instance, the seed mean "
+    "over the first and the last {window} points of the greedy, used and random rates, the "
+    "largest share one member index carried (dominant), and how often a probe point's worst "
+    "member stayed the previous iteration's (persistence; chance = 1/N when every refit redraws "
+    "the ranking). Not in the thesis (real/diagnostics.py)."
 )
 
 
@@ -637,7 +642,9 @@ def _adversary_figures(
         res.written += save_figure(fig, out, name, prov)
         warns = [w for w in (fig.warning,) if w]
         res.warnings += [f"{name}: {w}" for w in warns]
-        entries.append(markdown.FigureEntry(name, ADVERSARY_CAPTION.format(grid=grid), prov, warns))
+        caption = ADVERSARY_CAPTION.format(grid=grid, window=figures.SUMMARY_WINDOW)
+        table = figures.adversary_summary_markdown(fig.data)
+        entries.append(markdown.FigureEntry(name, caption, prov, warns, table))
     return entries
 
 

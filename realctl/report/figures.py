@@ -53,8 +53,19 @@ COSINE = "model/cosine"
 DISAGREEMENT = "model/disagreement"
 PICKS_WORST = "adversary/picks_worst"
 PICKS_WORST_RANDOM = "adversary/picks_worst_random"
+PICKS_WORST_SAMPLED = "adversary/picks_worst_sampled"
+WORST_PERSISTENCE = "adversary/worst_persistence"
 LEVERAGE = "adversary/leverage"  # derived per (run, step): picks_worst - picks_worst_random
-ADVERSARY_METRICS = (DISAGREEMENT, PICKS_WORST, PICKS_WORST_RANDOM, SIGNAL_SHARE)
+CHOICES = tuple(f"adversary/choice_{k}" for k in range(8))  # the member shares, up to 8 members
+ADVERSARY_METRICS = (
+    DISAGREEMENT,
+    PICKS_WORST,
+    PICKS_WORST_RANDOM,
+    SIGNAL_SHARE,
+    PICKS_WORST_SAMPLED,
+    WORST_PERSISTENCE,
+    *CHOICES,
+)
 ADVERSARY_COLUMNS = (
     "panel",
     "variant",
@@ -67,7 +78,17 @@ ADVERSARY_COLUMNS = (
     "hi",
     "n_seeds",
     "x",
+    "window",
 )
+# The summary rows of the adversary figure (panel "summary"): per REAL instance and window, the
+# seed mean (lo/hi: the seeds' min and max) of each of these, each run averaged over the window.
+SUMMARY_WINDOW = 20  # evaluation points at the start and at the end of a run
+SUMMARY_METRICS = {
+    "greedy": PICKS_WORST,
+    "sampled": PICKS_WORST_SAMPLED,
+    "random": PICKS_WORST_RANDOM,
+    "persistence": WORST_PERSISTENCE,
+}
 CURVE_COLUMNS = (
     "panel",
     "variant",
@@ -518,6 +539,20 @@ def adversary(
             linestyle="--",
             linewidth=1.0,
         )
+    agg_s = aggregate(df, PICKS_WORST_SAMPLED, band, curves=adv_curves)
+    for _, rows in agg_s.groupby("label", sort=False):
+        first = rows.iloc[0]
+        eps = None if pd.isna(first["eps"]) else float(first["eps"])
+        ax_a.plot(
+            rows["step"],
+            rows["mean"],
+            color=curve_color(first["variant"], eps),
+            linestyle=":",
+            linewidth=1.2,
+        )
+    if not agg_s.empty:
+        ax_a.plot([], [], color="0.4", linestyle=":", linewidth=1.2, label="members used (dotted)")
+        parts += [agg_s.assign(panel="a", metric=PICKS_WORST_SAMPLED)]
     ax_a.plot([], [], color="0.4", linestyle="--", linewidth=1.0, label="random pick (dashed)")
     if not agg_w.empty:
         ax_a.legend(frameon=False, fontsize="small")
@@ -575,10 +610,89 @@ def adversary(
         parts.append(agg_s.assign(panel="d", metric=SIGNAL_SHARE))
     name = title or ENV_TITLES.get(env_family(env), env or "all envs")
     fig.suptitle(f"{name}: what the adversary does (band: {band})")
+    parts.append(adversary_summary(df))
     data = pd.concat([p for p in parts if not p.empty], ignore_index=True)
     data = data.reindex(columns=list(ADVERSARY_COLUMNS))
     warn = seed_warning(df, DISAGREEMENT, disagree_curves, expected_seeds)
     return FigureResult(fig, data, warn)
+
+
+def adversary_summary(df: pd.DataFrame, window: int = SUMMARY_WINDOW) -> pd.DataFrame:
+    """What the adversary does, in numbers: per REAL instance (variant, eps) and window (its
+    first and last ``window`` evaluation points), the seed mean of
+
+    - ``greedy`` / ``sampled`` / ``random``: the worst-member rate of the greedy pick, of the
+      members actually used (eps mixed in), of a uniform pick (real/diagnostics.py);
+    - ``dominant``: the largest share any one member index carried over the window (the
+      adversary committing to one index: 1/N for an even spread);
+    - ``persistence``: how often a probe point's worst member is the previous iteration's;
+    - ``chance``: 1/N, what persistence is when every refit redraws the ranking.
+
+    lo/hi are the seeds' min and max. Columns `ADVERSARY_COLUMNS` (panel "summary", label the
+    instance, metric one of the names above, window "first k" / "last k", step and x empty).
+    """
+    real = df[df["variant"] != BASELINE[0]]
+    rows = []
+    for curve in curves_in(real[real["metric"] == PICKS_WORST]):
+        sel = real[select_curve(real, curve)]
+        n_members = sum((sel["metric"] == c).any() for c in CHOICES)
+        for part in ("first", "last"):
+            per_run: dict[str, list[float]] = {}
+            for name, metric in SUMMARY_METRICS.items():
+                per_run[name] = _window_means(sel[sel["metric"] == metric], part, window)
+            choice = sel[sel["metric"].isin(CHOICES)]
+            dominant = []
+            for _, run in choice.groupby("run_id"):
+                steps = sorted(run["step"].unique())
+                keep = steps[:window] if part == "first" else steps[-window:]
+                shares = run[run["step"].isin(keep)].groupby("metric")["value"].mean()
+                dominant.append(float(shares.max()))
+            per_run["dominant"] = dominant
+            per_run["chance"] = [1.0 / n_members] if n_members else []
+            for name, values in per_run.items():
+                if not values:
+                    continue
+                rows.append(
+                    {
+                        "panel": "summary",
+                        "variant": curve[0],
+                        "eps": curve[1],
+                        "label": curve_label(*curve),
+                        "metric": name,
+                        "mean": float(np.mean(values)),
+                        "lo": float(np.min(values)),
+                        "hi": float(np.max(values)),
+                        "n_seeds": len(values) if name != "chance" else np.nan,
+                        "window": f"{part} {window}",
+                    }
+                )
+    return pd.DataFrame(rows).reindex(columns=list(ADVERSARY_COLUMNS))
+
+
+def _window_means(df: pd.DataFrame, part: str, window: int) -> list[float]:
+    """Per run, the mean of its first or last ``window`` points of one metric."""
+    out = []
+    for _, run in df.groupby("run_id"):
+        run = run.sort_values("step")
+        vals = run["value"].head(window) if part == "first" else run["value"].tail(window)
+        if len(vals):
+            out.append(float(vals.mean()))
+    return out
+
+
+def adversary_summary_markdown(data: pd.DataFrame) -> str:
+    """The summary rows of an adversary figure's data as a markdown table ("" without them)."""
+    rows = data[data["panel"] == "summary"]
+    if rows.empty:
+        return ""
+    cols = ["greedy", "sampled", "random", "dominant", "persistence", "chance"]
+    head = "| instance | window | " + " | ".join(cols) + " |"
+    lines = [head, "|" + "---|" * (len(cols) + 2)]
+    for (label, window), g in rows.groupby(["label", "window"], sort=False):
+        vals = g.set_index("metric")["mean"]
+        cells = [f"{vals[c]:.2f}" if c in vals and np.isfinite(vals[c]) else "–" for c in cols]
+        lines.append(f"| {label} | {window} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
 
 
 class CurveFigure(NamedTuple):

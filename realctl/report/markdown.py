@@ -38,6 +38,7 @@ class FigureEntry:
     caption: str
     provenance: Provenance
     warnings: list[str] = field(default_factory=list)
+    table: str = ""  # a markdown table shown under the figure (e.g. the adversary summary)
 
 
 @dataclass
@@ -117,6 +118,9 @@ def render(
             f"`{p.grid}/{p.profile}`, code version(s) {versions}"
             + (f"; {_machines(p.machines)}" if p.machines else "")
         )
+        if f.table:
+            L.append("")
+            L.append(f.table)
         for w in f.warnings:
             L.append("")
             L.append(f"> warning: {w}")
