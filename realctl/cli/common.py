@@ -91,6 +91,13 @@ class Band(StrEnum):
     ci95 = "ci95"
 
 
+class Window(StrEnum):
+    """The points an AUC is taken over: all, or the claims' early window."""
+
+    all = "all"
+    early = "early"
+
+
 BandOpt = Annotated[
     Band,
     typer.Option(

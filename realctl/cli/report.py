@@ -30,6 +30,7 @@ from realctl.cli.common import (
     OutOpt,
     ProfileOpt,
     TrackingOpt,
+    Window,
     error_line,
     fail,
     read_errors,
@@ -700,6 +701,13 @@ def compare_cmd(
         ),
     ] = None,
     band: BandOpt = Band.std,
+    window: Annotated[
+        Window,
+        typer.Option(
+            help="AUC over all common points, or over the claims' early window (the first 25%; "
+            "files get an _early suffix)."
+        ),
+    ] = Window.all,
     out: OutOpt = None,
     tracking_uri: TrackingOpt = None,
 ) -> None:
@@ -726,6 +734,7 @@ def compare_cmd(
             margin=margin,
             band=band.value,
             report_version=code_version(),
+            window=window.value,
         )
     except read_errors() as exc:
         raise fail(str(exc).splitlines()[0] if str(exc) else type(exc).__name__) from None

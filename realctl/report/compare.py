@@ -31,6 +31,7 @@ from realctl.report.claims import (
     bootstrap_diff,
     common_steps,
     per_seed,
+    window_k,
 )
 from realctl.report.collect import Curve, curves_in, make_curve
 from realctl.report.plots import aggregate, curve_label, style_ax
@@ -59,6 +60,7 @@ COLUMNS = (
     "n_seeds",
     "paired",
     "note",
+    "window",
 )
 CURVE_COLUMNS = (
     "profile", "variant", "eps", "label", "step", "mean", "lo", "hi", "n_seeds", "sweep"
@@ -88,6 +90,7 @@ class Comparison:
     n_seeds: str = ""
     paired: bool = False
     note: str = ""
+    window: str = "all"
 
 
 def compare(
@@ -100,12 +103,16 @@ def compare(
     margin: float,
     settings: Settings | None = None,
     curves: Sequence[Curve] | None = None,
+    window: str = "all",
 ) -> list[Comparison]:
-    """Equivalence of profile A and B per curve on the AUC over all common points.
+    """Equivalence of profile A and B per curve on the AUC over all common points (``window``
+    "all") or over the claims' early window, the first ceil(early_fraction x n) ("early").
 
     df_a, df_b: tidy frames (`collect`) of the two profiles' FINISHED runs. One row per curve
     present in both (or in ``curves``); each test draws from a fresh default_rng(rng_seed).
     """
+    if window not in ("all", "early"):
+        raise ValueError(f"window must be 'all' or 'early', got {window!r}")
     settings = settings or Settings()
     a_sub, b_sub = df_a[df_a["metric"] == metric], df_b[df_b["metric"] == metric]
     both = [c for c in curves_in(a_sub) if c in set(curves_in(b_sub))]
@@ -115,7 +122,7 @@ def compare(
         res = Comparison(
             curve_label(*curve), curve[0], curve[1], sweep, metric, profile_a, profile_b
         )
-        res.margin = margin
+        res.margin, res.window = margin, window
         res.interval = f"{1 - 2 * settings.equivalence_alpha:.0%} bootstrap"
         ta, tb = per_seed(df_a, metric, curve), per_seed(df_b, metric, curve)
         if len(ta) < 2 or len(tb) < 2:
@@ -127,6 +134,7 @@ def compare(
             res.note = "the two profiles share fewer than 2 evaluation points"
             out.append(res)
             continue
+        steps = steps[: window_k(len(steps), window, settings.early_fraction)]
         res.k, res.first_step, res.last_step = len(steps), float(steps[0]), float(steps[-1])
         aa, ab = auc(ta, steps), auc(tb, steps)
         res.auc_a, res.auc_b = float(aa.mean()), float(ab.mean())
@@ -273,6 +281,7 @@ def run_compare(
     settings: Settings | None = None,
     report_version: str = "",
     name: str | None = None,
+    window: str = "all",
 ) -> CompareOutput:
     """Collect both profiles' FINISHED runs of ``grid``, test and draw; write to ``out``:
     ``<name>.png/.pdf`` + ``<name>.csv`` (plotted numbers) + provenance, and
@@ -284,7 +293,8 @@ def run_compare(
     from realctl.report.figures import FigureResult
     from realctl.report.output import save_figure
 
-    name = name or f"compare_{grid}_{profile_a}_vs_{profile_b}"
+    suffix = "" if window == "all" else f"_{window}"
+    name = name or f"compare_{grid}_{profile_a}_vs_{profile_b}{suffix}"
     frames, records = {}, []
     for prof in (profile_a, profile_b):
         frames[prof] = col.collect_finished(tracking_uri, grid, prof, [metric])
@@ -302,6 +312,7 @@ def run_compare(
         metric=metric,
         margin=margin,
         settings=settings,
+        window=window,
     )
     if not results:
         raise col.NoRunsError(f"{profile_a} and {profile_b} have no curve of {grid} in common")

@@ -121,3 +121,25 @@ def test_the_figure_wraps_panels_and_tells_the_profiles_apart():
         bands = [to_hex(c.get_facecolor()[0]) for c in ax.collections]
         assert len(bands) == 2 and bands[0] != bands[1], bands
         assert ax.get_ylabel() != "eval/return"  # a label, not the metric key alone
+
+
+def test_the_early_window_uses_the_claims_leading_points():
+    import pytest
+
+    from realctl.report.claims import window_k
+
+    # B is A shifted by +1 on the first 3 of 10 points only: the whole-run effect is 0.3,
+    # the early window's (ceil(0.25 x 10) = 3 points) the full shift.
+    a = _frame("a", seeds=5)
+    a = a[a["variant"] == "real"]
+    b = a.copy()
+    b["profile"] = "b"
+    steps = sorted(a["step"].unique())
+    b.loc[b["step"].isin(steps[:3]), "value"] += 1.0
+    kw = dict(profile_a="b", profile_b="a", metric="eval/return", margin=0.5)
+    (whole,) = cmp.compare(b, a, **kw)
+    (early,) = cmp.compare(b, a, **kw, window="early")
+    assert window_k(len(steps), "early", 0.25) == 3 and early.k == 3 and whole.k == len(steps)
+    assert early.window == "early" and whole.window == "all"
+    assert early.effect == pytest.approx(1.0) and whole.effect == pytest.approx(0.3)
+    assert early.verdict == "different" and whole.verdict == "equivalent"
