@@ -577,6 +577,8 @@ def convergence(
         typer.secho(f"warning: {warning}", err=True, fg=typer.colors.YELLOW)
     for path in res.paths:
         typer.echo(f"wrote {path}")
+    if not res.verdict.accepted:  # a script can tell a rejected verdict (the files are written)
+        raise typer.Exit(1)
 
 
 @app.command("summary")

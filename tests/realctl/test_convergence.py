@@ -164,7 +164,8 @@ def test_the_command_scores_every_run_of_the_grid_and_writes_the_table(store, tm
     assert "curves settled (last window >= 100, within 150 of the best): 3 of 5" in res.output
     # fig5's bar as part of the verdict: the unsettled curves reject it, named.
     res = cli.invoke(app, [*args, "--curve-max-drop", "100", "--curves-settle"])
-    assert res.exit_code == 0, res.output
+    assert res.exit_code == 1, res.output  # a rejected verdict: a script can tell
+    assert (tmp_path / "convergence-pendulum.csv").exists()
     assert "rejected: curve(s) not settled: " in res.output and "Model-based baseline" in res.output
     assert "within 100 of the best): 3 of 5" in res.output
 

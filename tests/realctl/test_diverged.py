@@ -94,7 +94,7 @@ def test_status_resume_and_report_show_a_diverged_run(tmp_path):
         app,
         ["report", "convergence", "--grid", "pendulum", "--out", str(tmp_path / "c"), *base],
     )
-    assert conv.exit_code == 0, conv.output
+    assert conv.exit_code == 1, conv.output  # rejected
     # Each cell's latest run (the --force rerun) is scored; the first attempts are named.
     assert "rejected: 2 diverged (allowed 0)" in conv.output
     assert "2 older FINISHED run(s) of a cell left out" in conv.output
