@@ -214,9 +214,31 @@ def error_line(
     line = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
     if isinstance(exc, NoRunsError) and uri is not None and profile is not None:
         try:
-            others = stored_profiles(uri, grids) - {profile}
+            stored = stored_profiles(uri, grids)
         except Exception:  # only a hint: never hide the error behind another
-            others = set()
-        if others:
+            stored = set()
+        others = stored - {profile}
+        unknown = unknown_profile(profile, stored)
+        if unknown:  # a typo, not a profile without runs: say so first (as `run` does)
+            line = f"{unknown}: {line}"
+        elif others:
             line += f" (the store has profile(s) {', '.join(sorted(others))}: pass --profile)"
     return line
+
+
+def unknown_profile(profile: str, stored: set[str]) -> str:
+    """ "unknown profile 'quik'; did you mean 'quick'?" when ``profile`` is neither in the
+    default experiments.toml nor among the store's ``stored`` profiles; "" otherwise."""
+    import difflib
+
+    from realctl.grid import GridError, load
+
+    try:
+        known = set(load().profiles)
+    except GridError:
+        return ""
+    if profile in known | stored:
+        return ""
+    close = difflib.get_close_matches(profile, sorted(known | stored), n=1)
+    hint = f" (did you mean {close[0]!r}?)" if close else " (not in experiments.toml)"
+    return f"unknown profile {profile!r}{hint}"

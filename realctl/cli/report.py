@@ -37,6 +37,7 @@ from realctl.cli.common import (
     resolve_multi_grid_store,
     resolve_store_and_profile,
     resolve_tracking_uri,
+    unknown_profile,
 )
 
 # Imports inside the commands are local for start-up time (realctl/cli/__init__.py).
@@ -739,7 +740,15 @@ def compare_cmd(
             window=window.value,
         )
     except read_errors() as exc:
-        raise fail(str(exc).splitlines()[0] if str(exc) else type(exc).__name__) from None
+        from realctl.report.collect import stored_profiles
+
+        line = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        try:
+            stored = stored_profiles(uri, (grid,))
+        except Exception:  # only a hint: never hide the error behind another
+            stored = set()
+        unknown = unknown_profile(profile, stored) or unknown_profile(against, stored)
+        raise fail(f"{unknown}: {line}" if unknown else line) from None
     for path in res.paths:
         typer.echo(f"wrote {path}")
     typer.echo(cmp.markdown_table(res.results))

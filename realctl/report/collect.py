@@ -256,8 +256,15 @@ def collect_finished(
     metrics, the experiment and the store) if no such run has a point of them."""
     df = collect(tracking_uri, grid, profile, metrics=metrics)
     if df.empty:
+        names = list(map(repr, metrics))
+        # A long list (the adversary figure reads 14) would bury the experiment in the line.
+        said = (
+            " or ".join(names)
+            if len(names) <= 4
+            else f"{', '.join(names[:2])} (or 1 of {len(names) - 2} more)"
+        )
         raise NoRunsError(
-            f"no FINISHED runs with {' or '.join(map(repr, metrics))} in experiment "
+            f"no FINISHED runs with {said} in experiment "
             f"{schema.experiment_name(grid, profile)!r} at {tracking_uri}"
         )
     return df

@@ -582,3 +582,22 @@ def test_a_mujoco_figure_refuses_other_runs_and_needs_samples():
     own = _tidy("inverted_pendulum", figures.RETURN, {0: [1.0, 2.0]}, steps=(1, 2))
     with pytest.raises(col.NoRunsError, match="env/samples"):
         figures.inverted_pendulum(own)
+
+
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["fig5", "--profile", "quik"],
+        ["claims", "--profile", "quik"],
+        ["adversary", "--grid", "pendulum", "--profile", "quik"],
+        ["convergence", "--grid", "pendulum", "--profile", "quik"],
+        ["compare", "--grid", "pendulum", "--against", "quik"],
+    ],
+    ids=lambda a: a[0],
+)
+def test_a_mistyped_profile_is_named_unknown_on_every_report_command(store, tmp_path, args):
+    out = tmp_path / "out"
+    res = runner.invoke(app, ["report", *args, "--tracking-uri", store.uri, "--out", str(out)])
+    assert res.exit_code == 2, res.output
+    assert "unknown profile 'quik' (did you mean 'quick'?)" in res.output, res.output
+    assert len(res.output.strip().splitlines()) == 1 and not out.exists()
