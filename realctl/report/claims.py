@@ -56,6 +56,8 @@ from realctl.report.collect import Curve, curves_in, select_curve
 from realctl.report.plots import curve_label
 
 HOLDS, NOT_SHOWN, CONTRADICTED = "holds", "not shown", "contradicted"
+# A claim whose grid has no runs in the store: untested, which must not read as inconclusive.
+NO_RUNS = "no runs"
 RETURN = "eval/return"
 COSINE = "model/cosine"
 BASELINE: Curve = ("mean", None)
@@ -412,7 +414,7 @@ def evaluate(
 ) -> list[Result]:
     """Test every claim on ``frames`` (grid -> tidy frame of FINISHED runs).
 
-    A grid absent from ``frames`` gives "not shown" with ``missing[grid]`` (or a default) as the
+    A grid absent from ``frames`` gives "no runs" with ``missing[grid]`` (or a default) as the
     note, so the claims table always has one row per thesis claim; an optional claim (beyond
     the thesis) of an absent grid gives no row.
     """
@@ -424,6 +426,7 @@ def evaluate(
             continue
         if df is None or df.empty or not (df["metric"] == claim.metric).any():
             res = _base(claim, settings)
+            res.verdict = NO_RUNS
             res.note = (missing or {}).get(claim.grid) or f"no runs with {claim.metric}"
             out.append(res)
             continue

@@ -156,7 +156,7 @@ def test_evaluate_has_one_row_per_claim_and_notes_missing_grids():
     thesis = [c for c in cl.CLAIMS if not c.optional]
     assert [r.id for r in results] == [c.id for c in thesis]  # optional claims: no runs, no row
     by_id = {r.id: r for r in results}
-    assert by_id["cartpole-eps0"].verdict == cl.NOT_SHOWN
+    assert by_id["cartpole-eps0"].verdict == cl.NO_RUNS
     assert by_id["cartpole-eps0"].note == "no runs here"
     assert "model/cosine" in by_id["frozenlake-cosine"].note  # the frame has no cosine
     table = cl.to_frame(results)
@@ -335,7 +335,7 @@ def test_evaluate_tests_each_sweep_combination_on_its_own_runs():
         assert pace.verdict == cl.HOLDS and pace.margin == FAST.cosine_margin
         assert pace.interval == "90% bootstrap"
     missing = by_id["cartpole-eps0"]
-    assert missing.verdict == cl.NOT_SHOWN and missing.note == "no runs with eval/return"
+    assert missing.verdict == cl.NO_RUNS and missing.note == "no runs with eval/return"
     assert (missing.resamples, missing.rng_seed) == (FAST.resamples, FAST.rng_seed)
     assert all(r.resamples == FAST.resamples for r in results)
 
@@ -604,3 +604,11 @@ def test_two_seeds_a_curve_give_the_numbers_and_a_withheld_verdict_joined_to_the
         "largest gap: Model-based baseline - REAL ε=0; "
         "would be 'holds', but a curve has 3 seeds (< 5): no verdict"
     )
+
+
+def test_a_claim_of_a_grid_without_runs_reads_no_runs_not_not_shown():
+    results = cl.evaluate({}, FAST, missing={"cartpole": "no FINISHED runs in cartpole/paper"})
+    by_id = {r.id: r for r in results}
+    assert by_id["cartpole-eps0"].verdict == cl.NO_RUNS == "no runs"
+    assert by_id["cartpole-eps0"].note == "no FINISHED runs in cartpole/paper"
+    assert all(r.verdict == cl.NO_RUNS for r in results)

@@ -200,7 +200,7 @@ def test_mixed_code_versions_warn_and_missing_grids_are_skipped(store, tmp_path)
     assert "fig4: skipped" in text and "band = ci95" in text
     assert json.loads((out / "cosine.provenance.json").read_text())["code_versions"] == ["v1", "v2"]
     claims = pd.read_csv(out / "claims.csv").set_index("id")
-    assert claims.loc["cartpole-eps0", "verdict"] == "not shown"
+    assert claims.loc["cartpole-eps0", "verdict"] == "no runs"  # untested, not inconclusive
     assert "no FINISHED runs" in claims.loc["cartpole-eps0", "note"]
 
 
