@@ -35,14 +35,14 @@ def sqlite_path(uri: str) -> Path | None:
 
 
 def lock_dir(uri: str) -> Path:
-    """Where cell claim locks for this store live (beside a sqlite file, else in the cache)."""
+    """Where cell claim locks for this store live (beside a sqlite file, else in the cache);
+    made by the first lock taken (`CellLock.acquire`), not here: a read creates nothing."""
     db = sqlite_path(uri)
     if db is not None:
         d = db.parent / f"{db.name}.realctl-locks"
     else:
         h = hashlib.sha256(uri.encode()).hexdigest()[:16]
         d = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "realctl" / "locks" / h
-    d.mkdir(parents=True, exist_ok=True)
     return d
 
 

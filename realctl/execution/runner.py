@@ -91,24 +91,40 @@ def cell_states(c, exp_id: str | None, cells: Iterable[Cell]) -> list[CellState]
 
 
 class CellLock:
-    """A non-blocking flock on one cell's hash, held while a runner owns that cell."""
+    """A non-blocking flock on one cell's hash, held while a runner owns that cell.
+
+    The lock file exists only while held: `release` removes it under the lock, so a finished
+    grid leaves no files behind. `acquire` checks that the file it locked is still the one at
+    the path (not one a releasing owner just removed), so two owners never hold one cell.
+    """
 
     def __init__(self, directory: Path, key: str) -> None:
         self.path = directory / f"{key}.lock"
         self._fh: Any = None
 
     def acquire(self) -> bool:
-        fh = open(self.path, "a")  # noqa: SIM115 - held open for the cell's lifetime
-        try:
-            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
+        for _ in range(3):  # a lost race with a removal: lock the new file instead
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            fh = open(self.path, "a")  # noqa: SIM115 - held open for the cell's lifetime
+            try:
+                fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                fh.close()
+                return False
+            try:
+                same = os.stat(self.path).st_ino == os.fstat(fh.fileno()).st_ino
+            except FileNotFoundError:
+                same = False
+            if same:
+                self._fh = fh
+                return True
             fh.close()
-            return False
-        self._fh = fh
-        return True
+        return False
 
     def release(self) -> None:
         if self._fh is not None:
+            with contextlib.suppress(FileNotFoundError):
+                self.path.unlink()  # under the lock: see the class doc
             fcntl.flock(self._fh, fcntl.LOCK_UN)
             self._fh.close()
             self._fh = None
@@ -151,6 +167,8 @@ def repair_stale(c, exp_id: str | None, uri: str) -> list[tuple[str, str]]:
             reason = f"worker gone: no heartbeat from {tags.get(schema.TAG_HOST)} for {age:.0f}s"
             store.end_run(c, run.info.run_id, "FAILED", reason)
         repaired.append((run.info.run_name, reason))
+    with contextlib.suppress(OSError):  # the checks' own locks leave an empty folder
+        locks.rmdir()
     return repaired
 
 
@@ -266,6 +284,9 @@ class LocalRunner:
                 self._server = None
             # Specs and stderr files: every tail worth keeping is in MLflow by now.
             shutil.rmtree(self._tmp, ignore_errors=True)
+            # The lock folder goes when it is empty (another runner's held locks keep it).
+            with contextlib.suppress(OSError):
+                self.locks.rmdir()
 
     def _run(self, cells: list[Cell]) -> Summary:
         summary = Summary()

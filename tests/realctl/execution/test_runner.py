@@ -233,3 +233,29 @@ def test_runner_leaves_no_temporary_files(tmp_path, monkeypatch):
     res = run_probe(tmp_path, "--jobs", "2")
     assert res.exit_code == 0, res.output
     assert not [p.name for p in scratch.iterdir() if p.name.startswith("realctl-")]
+    # Nor lock files: each cell's lock is removed with its release, the folder at the end.
+    locks = Path(store.sqlite_path(uri_for(tmp_path))).parent
+    assert not [p.name for p in locks.iterdir() if p.name.endswith(".realctl-locks")]
+
+
+def test_a_cell_lock_has_one_owner_and_leaves_no_file(tmp_path):
+    from realctl.execution.runner import CellLock
+
+    a, b = CellLock(tmp_path, "abc"), CellLock(tmp_path, "abc")
+    assert a.acquire() and a.path.exists()
+    assert not b.acquire()  # held
+    a.release()
+    assert not a.path.exists()
+    assert b.acquire()  # free again, on a new file
+    # A handle opened on the old file before its removal locks nothing that counts: the
+    # owner-check sees the path now names another file.
+    stale = open(b.path, "a")  # noqa: SIM115
+    b.release()
+    c = CellLock(tmp_path, "abc")
+    assert c.acquire()
+    import fcntl
+
+    fcntl.flock(stale, fcntl.LOCK_EX | fcntl.LOCK_NB)  # the removed file: lockable, harmless
+    assert c.path.exists() and os.stat(c.path).st_ino != os.fstat(stale.fileno()).st_ino
+    stale.close()
+    c.release()
