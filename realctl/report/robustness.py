@@ -31,7 +31,7 @@ from matplotlib.patches import Rectangle
 from real.config import RobustnessConfig
 from realctl.report import claims as claims_mod
 from realctl.report.collect import Curve, curves_in, select_curve
-from realctl.report.figures import ENV_TITLES, FigureResult
+from realctl.report.figures import BOUNDS, ENV_TITLES, RETURN, FigureResult
 from realctl.report.plots import aggregate, curve_color, curve_label, label_ax, style_ax
 
 # The statistics `real.robustness.sweep_stats` gives every run (stored by `realctl.robustness`),
@@ -301,7 +301,9 @@ def sweep_figure(res: Results, band: str = "std") -> FigureResult:
     axs = np.atleast_1d(fig.subplots(1, len(axes_names), sharey=True, squeeze=False)[0])
     parts = []
     for k, (ax, name) in enumerate(zip(axs, axes_names, strict=True)):
-        agg = aggregate(tidy, name, band, curves=curves)
+        # Returns under shifted physics have the env's range (a success rate in [0, 1]).
+        bounds = BOUNDS.get((res.rcfg.env, RETURN))
+        agg = aggregate(tidy, name, band, curves=curves, bounds=bounds)
         values = dict(enumerate(res.rcfg.values(name)))
         agg["x"] = agg["step"].map(values).astype(float)
         plot_sweep(
@@ -314,8 +316,8 @@ def sweep_figure(res: Results, band: str = "std") -> FigureResult:
         )
         parts.append(agg.assign(panel=name))
     handles, labels = axs[0].get_legend_handles_labels()
-    if handles:  # beside the panels: inside one it covered a band
-        fig.legend(handles, labels, loc="outside right upper", frameon=False, fontsize="x-small")
+    if handles:  # beside the panels (inside one it covered a band), clear of the title
+        fig.legend(handles, labels, loc="outside right center", frameon=False, fontsize="x-small")
     env = ENV_TITLES.get(res.rcfg.env, res.grid)
     fig.suptitle(f"{env}: return under shifted physics (band: {band} over seeds)")
     data = (

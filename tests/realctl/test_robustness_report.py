@@ -142,3 +142,15 @@ def test_heatmap_colorbars_say_what_their_colours_are() -> None:
     assert [ax.get_ylabel() for ax in bars] == ["average return"] * 2 + [
         "difference in average return"
     ]
+
+
+def test_sweep_bands_are_clipped_to_the_returns_range() -> None:
+    # Pendulum returns are <= 0: seeds at +-50 around 0 give a band that would reach +50.
+    res = _results_with_points()
+    pts = res.points.copy()
+    one_d = pts["kind"] == "1d"
+    pts.loc[one_d, "mean"] = np.where(pts.loc[one_d, "seed"] == 0, 50.0, -25.0)
+    res = Results(res.grid, res.profile, res.key, res.rcfg, pts, res.runs, res.nominal)
+    data = rr.sweep_figure(res).data
+    assert len(data) and data["hi"].max() == 0.0 and data["lo"].min() < 0
+    assert data["mean"].max() == pytest.approx(0.0)  # the mean itself is not clipped
