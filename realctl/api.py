@@ -35,6 +35,8 @@ class GridStatus:
     def complete(self) -> bool:
         return all(not s.needs_run for s in self.states)
 
+    hidden: int = 0  # FAILED/KILLED attempts of finished cells, out of the UI's default view
+
 
 def grid_status(
     exps: Experiments, grid: str, profile: str, uri: str, cells: list[Cell] | None = None
@@ -50,7 +52,16 @@ def grid_status(
     c = store.open_store(uri)
     exp_id = store.experiment_id(c, schema.experiment_name(grid, profile))
     repaired = repair_stale(c, exp_id, uri)
-    return GridStatus(grid, profile, cell_states(c, exp_id, cells), repaired)
+    states = cell_states(c, exp_id, cells)
+    hidden = 0
+    if exp_id is not None:
+        keys = {k for cell in cells for k in cell.keys}
+        hidden = sum(
+            1
+            for r in store.search_cell_runs(c, exp_id)
+            if schema.TAG_SUPERSEDED_BY in r.data.tags and r.data.tags.get(schema.TAG_CELL) in keys
+        )
+    return GridStatus(grid, profile, states, repaired, hidden)
 
 
 def cuda_problem(cells: list[Cell], source: str) -> str | None:

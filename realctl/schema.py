@@ -29,6 +29,10 @@ TAG_RUNNER_PID = "realctl.runner_pid"
 TAG_HEARTBEAT = "realctl.heartbeat"  # unix time of the worker's last sign of life
 TAG_ITERATION = "realctl.iteration"  # "i/n"
 TAG_FAILURE = "realctl.failure"  # why a run ended FAILED or KILLED
+# On a FAILED or KILLED attempt of a cell that a later run finished: that run's id. Such an
+# attempt is also moved to MLflow's deleted lifecycle, out of the UI's default runs view (the
+# grouped mean curve there would average it in); realctl still reads it (status counts it).
+TAG_SUPERSEDED_BY = "realctl.superseded_by"
 TAG_EXPECTED_POINTS = "realctl.expected_points"  # points of eval/return a finished run must hold
 # The swept fields of a cell of a grid with a [sweep] (absent otherwise): a JSON object
 # {field: value as in the params}, in the grid's sweep order.

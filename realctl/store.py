@@ -189,17 +189,41 @@ def experiment_id(c, name: str) -> str | None:
 
 
 def search_cell_runs(c, exp_id: str) -> list[Any]:
-    """Every run of the experiment (all statuses), newest first."""
+    """Every run of the experiment (all statuses, the superseded attempts that
+    `hide_superseded_attempts` moved out of the UI's view included), newest first."""
+    from mlflow.entities import ViewType
+
     runs: list[Any] = []
     token = None
     while True:
         page = c.search_runs(
-            [exp_id], max_results=1000, order_by=["attribute.start_time DESC"], page_token=token
+            [exp_id],
+            max_results=1000,
+            order_by=["attribute.start_time DESC"],
+            page_token=token,
+            run_view_type=ViewType.ALL,
         )
         runs.extend(page)
         token = page.token
         if not token:
             return runs
+
+
+def hide_superseded_attempts(c, exp_id: str, cell_key: str, finished_run_id: str) -> int:
+    """Move the FAILED/KILLED attempts of cell ``cell_key`` out of the MLflow UI's default view
+    once run ``finished_run_id`` finished it: tag each with `schema.TAG_SUPERSEDED_BY` and set
+    its lifecycle to deleted (restorable; the runs, metrics and artifacts stay). Returns how
+    many it hid."""
+    query = f"tags.`{schema.TAG_CELL}` = '{cell_key}'"
+    runs = retry(lambda: c.search_runs([exp_id], query, max_results=1000))
+    hidden = 0
+    for run in runs:
+        if run.info.run_id == finished_run_id or run.info.status not in ("FAILED", "KILLED"):
+            continue
+        retry(lambda r=run: c.set_tag(r.info.run_id, schema.TAG_SUPERSEDED_BY, finished_run_id))
+        retry(lambda r=run: c.delete_run(r.info.run_id))
+        hidden += 1
+    return hidden
 
 
 def host() -> str:

@@ -100,6 +100,11 @@ def status(
     console.print(
         ", ".join(f"{v} {k.lower()}" for k, v in counts.items()) + f" of {len(st.states)}"
     )
+    if st.hidden:
+        console.print(
+            f"{st.hidden} failed or killed attempt(s) of cells finished later: kept, out of the "
+            "MLflow UI's default view (its 'Deleted' runs)"
+        )
     if st.complete():
         console.print("[green]grid complete[/]")
     else:

@@ -460,6 +460,11 @@ class LocalRunner:
                 timeout=self.opts.timeout,
                 stderr_tail=_tail(job.stderr_path),
             )
+            if job.status == "FINISHED":  # under the lock: no other runner is on this cell
+                try:
+                    store.hide_superseded_attempts(self.c, self.exp_id, job.cell.key, job.run_id)
+                except Exception as err:  # only the UI's view: never fail a finished cell
+                    self.events.note(f"{job.cell.name}: earlier attempts left visible ({err})")
         finally:
             if job.lock is not None:
                 job.lock.release()

@@ -259,3 +259,33 @@ def test_a_cell_lock_has_one_owner_and_leaves_no_file(tmp_path):
     assert c.path.exists() and os.stat(c.path).st_ino != os.fstat(stale.fileno()).st_ino
     stale.close()
     c.release()
+
+
+def test_a_killed_attempt_leaves_the_uis_view_once_its_cell_finishes(tmp_path):
+    from mlflow.entities import ViewType
+
+    write_probe(tmp_path, seeds="0", iterations=15, seconds=0.2)
+    proc = realctl(["run", "--grid", "probe", "--jobs", "2"], tmp_path)
+    wait_for(lambda: len([r for r in runs(tmp_path) if r.info.status == "RUNNING"]) == 2)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=30)
+    assert proc.returncode == 130, err
+    killed = {r.info.run_id for r in runs(tmp_path) if r.info.status == "KILLED"}
+    assert len(killed) == 2
+    res = run_probe(tmp_path, "--jobs", "2")  # the same cells: the rerun completes them
+    assert res.exit_code == 0, res.output
+    c = store.client(uri_for(tmp_path))
+    exp = c.get_experiment_by_name(schema.experiment_name("probe", "paper"))
+    shown = c.search_runs([exp.experiment_id], run_view_type=ViewType.ACTIVE_ONLY)
+    # The UI's default view: exactly one run per cell, each FINISHED.
+    assert len(shown) == 3 and {r.info.status for r in shown} == {"FINISHED"}
+    assert len({r.data.tags[schema.TAG_CELL] for r in shown}) == 3
+    gone = {r.info.run_id: r for r in runs(tmp_path) if r.info.run_id in killed}
+    assert len(gone) == 2  # kept, and realctl still reads them
+    for r in gone.values():
+        assert r.info.lifecycle_stage == "deleted" and r.info.status == "KILLED"
+        assert r.data.tags[schema.TAG_SUPERSEDED_BY] in {s.info.run_id for s in shown}
+    st = invoke(
+        tmp_path, "status", "--grid", "probe", "--config", str(tmp_path / "experiments.toml")
+    )
+    assert st.exit_code == 0 and "2 failed or killed attempt(s)" in st.output, st.output
