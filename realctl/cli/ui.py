@@ -119,9 +119,14 @@ def ui_urls(uri: str, host: str, port: int, grid: str | None) -> list[str]:
     from realctl import store
 
     base = f"http://{host}:{port}"
-    urls = [base]
+    # The experiments list in the model-training view (the bare address opens the GenAI
+    # welcome page in a new browser).
+    urls = [f"{base}/#/experiments?workflowType=machine_learning"]
     c = store.open_store(uri)
-    for exp in c.search_experiments():
+    # The paper profile's grids first (the main job), then by name; MLflow's own list is
+    # newest first.
+    exps = sorted(c.search_experiments(), key=lambda e: (not e.name.endswith("/paper"), e.name))
+    for exp in exps:
         name = exp.name
         if "/" in name and (grid is None or name.split("/")[0] == grid):
             store.mark_model_training(c, exp.experiment_id, view_states())

@@ -39,6 +39,10 @@ def test_ui_urls_tag_experiments_as_model_training_with_realctl_views(tmp_path_f
         in lines
     )
     assert not [ln for ln in lines if "cartpole" in ln]  # --grid frozenlake
+    assert lines[0].endswith("/#/experiments?workflowType=machine_learning")
+    every = [ln.split(":")[0] for ln in ui.ui_urls(uri, "127.0.0.1", 5123, None)[1::2]]
+    paper = [n for n in every if n.endswith("/paper")]
+    assert every[: len(paper)] == sorted(paper) and len(paper) < len(every)  # main job first
     tags = exp.tags
     assert tags["mlflow.experimentKind"] == "custom_model_development"
     table = json.loads(tags["mlflow.sharedViewState.realctl-runs"])
@@ -63,7 +67,8 @@ def test_experiments_are_model_training_on_creation_and_on_reopen(tmp_path_facto
 def test_ui_on_an_empty_store_says_what_to_do(tmp_path_factory, tmp_path):
     shutil.copyfile(fake_store.shared(tmp_path_factory).empty_db, tmp_path / "e.db")
     lines = ui.ui_urls(f"sqlite:///{tmp_path}/e.db", "127.0.0.1", 5000, None)
-    assert lines[0] == "http://127.0.0.1:5000" and len(lines) == 2
+    assert lines[0] == "http://127.0.0.1:5000/#/experiments?workflowType=machine_learning"
+    assert len(lines) == 2
     assert "no grid experiments yet" in lines[1] and "realctl run --grid" in lines[1]
 
 
