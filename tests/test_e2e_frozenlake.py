@@ -116,7 +116,12 @@ def test_report_all_claims_summary_on_the_smoke_store(smoke_store):
         assert (out / f"{name}.png").stat().st_size > 1000 and (out / f"{name}.pdf").exists()
     assert (out / "REPORT.md").read_text().count("## ") >= 3
     assert (out / "adversary_frozenlake.png").stat().st_size > 1000
-    assert "adversary_frozenlake" in (out / "REPORT.md").read_text()
+    text = (out / "REPORT.md").read_text()
+    assert "adversary_frozenlake" in text
+    # A smoke report says at its top that its numbers are a pipeline check; the table of the
+    # adversary's rates sits under its figure.
+    assert "A pipeline check, not results." in text.split("## Claims")[0]
+    assert "| instance | window | greedy | sampled | random | dominant" in text
     for cmd in ("claims", "summary"):
         res = cli.invoke(
             app,

@@ -81,6 +81,13 @@ def render(
     L: list[str] = []
     L.append(f"# REAL reproduction report: profile `{profile}`")
     L.append("")
+    if profile.startswith("smoke"):
+        L.append(
+            "> **A pipeline check, not results.** Smoke runs are seconds long at tiny sizes: "
+            "their numbers and verdicts say the commands work, nothing about REAL. The results "
+            "are the `paper` profile's."
+        )
+        L.append("")
     if profile_description:
         L.append(f"*{profile_description}*")
         L.append("")
