@@ -42,6 +42,8 @@ CONFIG_CLASSES: dict[str, type] = {
     "inverted_double_pendulum": ContinuousConfig,
     "probe": ProbeConfig,
 }
+# The envs a user may name (the probe is the test suite's own cell kind: accepted, not offered).
+USER_ENVS = tuple(e for e in CONFIG_CLASSES if e != "probe")
 GRID_KEYS = ("env", "eps", "baselines", "seeds", "params", "sweep", "sweep_mode", "description")
 # A profile's own keys beside its grids: `extends` names the profile it starts from (its
 # grids' overrides and robustness tables, params merged key by key, this profile's winning);
@@ -569,12 +571,10 @@ def _parse_grid(name: str, raw: Any, source: str) -> Grid:
     raw = _table(raw, where, source)
     _check_keys(raw, GRID_KEYS, where, source)
     if "env" not in raw:
-        raise GridError(
-            source, f"{where}.env", "missing (one of " + ", ".join(CONFIG_CLASSES) + ")"
-        )
+        raise GridError(source, f"{where}.env", "missing (one of " + ", ".join(USER_ENVS) + ")")
     env = raw["env"]
     if env not in CONFIG_CLASSES:
-        raise GridError(source, f"{where}.env", _unknown("env", env, CONFIG_CLASSES))
+        raise GridError(source, f"{where}.env", _unknown("env", env, USER_ENVS))
     lists = _parse_lists(raw, where, source, env)
     if "seeds" not in lists:
         raise GridError(source, f"{where}.seeds", "missing")

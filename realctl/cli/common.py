@@ -242,3 +242,29 @@ def unknown_profile(profile: str, stored: set[str]) -> str:
     close = difflib.get_close_matches(profile, sorted(known | stored), n=1)
     hint = f" (did you mean {close[0]!r}?)" if close else " (not in experiments.toml)"
     return f"unknown profile {profile!r}{hint}"
+
+
+def unwrap_help(app: typer.Typer) -> typer.Typer:
+    """Give every command of ``app`` its docstring as help with each paragraph on one line.
+
+    Typer keeps a docstring's line breaks in the command listing, so a paragraph wrapped at
+    the source's width showed as ragged lines there. Paragraphs (blank-line separated) and
+    lines that start a list item ("- ") keep their breaks. Returns ``app``.
+    """
+    import inspect
+
+    for info in app.registered_commands:
+        if info.help is not None or info.callback is None:
+            continue
+        doc = inspect.getdoc(info.callback) or ""
+        paragraphs = []
+        for para in doc.split("\n\n"):
+            lines: list[str] = []
+            for line in para.splitlines():
+                if lines and not line.lstrip().startswith("- "):
+                    lines[-1] += " " + line.strip()
+                else:
+                    lines.append(line.strip())
+            paragraphs.append("\n".join(lines))
+        info.help = "\n\n".join(paragraphs)
+    return app

@@ -8,7 +8,7 @@ import typer
 from typer.core import TyperGroup
 
 from realctl.cli import bundle, export, report, reproduce, robustness, run, status, ui
-from realctl.cli.common import usage_line
+from realctl.cli.common import unwrap_help, usage_line
 from realctl.version import code_version
 
 try:  # typer >= 0.20 carries its own copy of click
@@ -83,6 +83,8 @@ app.command("import")(bundle.import_)
 app.command("ui")(ui.ui)
 app.command("reproduce")(reproduce.reproduce)
 app.command("robustness")(robustness.robustness)
+unwrap_help(app)
+unwrap_help(report.app)
 
 
 def main() -> None:

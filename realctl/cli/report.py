@@ -148,7 +148,7 @@ def fig2(
     tracking_uri: TrackingOpt = None,
     config: ConfigOpt = None,
 ) -> None:
-    """FrozenLake return vs samples: (a) REAL eps 0/0.3/0.6/0.9, (b) eps=0.3 vs baseline."""
+    """FrozenLake success rate vs samples: (a) REAL eps 0/0.3/0.6/0.9, (b) eps=0.3 vs baseline."""
     _curve_command(
         "fig2",
         "fig2",
@@ -248,8 +248,9 @@ def adversary(
     tracking_uri: TrackingOpt = None,
     config: ConfigOpt = None,
 ) -> None:
-    """What the adversary does: picks_worst vs a random pick, disagreement, the two together, and
-    (continuous runs that logged it) the share of its signal the pick can move.
+    """What the adversary does: how often its greedy pick and the members it used are the worst
+    for the main player against a random pick, disagreement, the two together, the share of its
+    signal the pick can move, and a summary (dominant member, persistence of the worst member).
 
     Writes adversary_<grid>.<format>/.csv/.provenance.json; needs runs that logged
     model/disagreement and adversary/picks_worst (real/diagnostics.py).

@@ -324,3 +324,20 @@ def test_piped_status_cuts_no_cell_name_and_breaks_no_command(tmp_path, monkeypa
         assert any(f" {name} " in ln for ln in lines), (name, res.output)
     (cmd,) = [ln for ln in lines if ln.startswith("to complete it: ")]
     assert cmd.endswith(f"--tracking-uri {uri}"), res.output
+
+
+def test_command_help_is_one_line_a_paragraph_and_names_no_internal_env(tmp_path):
+    from realctl.cli import main as cli_main
+    from realctl.cli import report as report_cli
+
+    for typer_app in (cli_main.app, report_cli.app):
+        for info in typer_app.registered_commands:
+            first = (info.help or "").split("\n\n")[0]
+            assert "\n" not in first, (info.name, first)
+    bad = tmp_path / "e.toml"
+    bad.write_text('[grids.g]\nenv = "frozenlak"\neps = [0.0]\nseeds = [0]\n')
+    from realctl.grid import GridError, load
+
+    with pytest.raises(GridError) as info:
+        load(bad)
+    assert "did you mean 'frozenlake'" in str(info.value) and "probe" not in str(info.value)
