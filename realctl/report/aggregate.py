@@ -321,7 +321,8 @@ def aggregate(frames: Mapping[str, pd.DataFrame], settings: Settings = Settings(
     plot_estimates(axes[1], table, "mean", colors)
     axes[1].set_yticks([])
     plot_profiles(axes[2], taus, prof, cis, colors)
-    fig.suptitle(f"Over {len(m.tasks)} tasks ({', '.join(m.tasks)}): {settings.describe()}")
+    tasks = f"{len(m.tasks)} task{'' if len(m.tasks) == 1 else 's'}"
+    fig.suptitle(f"Over {tasks} ({', '.join(m.tasks)}): {settings.describe()}")
     data = pd.concat(
         [
             table.assign(tau=math.nan),

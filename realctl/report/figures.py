@@ -169,13 +169,15 @@ def _envs(df: pd.DataFrame) -> Sequence[str]:
 
 
 def _band_note(band: str, bounds: Bounds | None) -> str:
-    if bounds is None:
+    """ "band: std, clipped to <= 0" style: only the finite side(s) of the metric's range."""
+    if bounds is None or bounds == (None, None):
         return f"band: {band}"
-    lo, hi = (
-        ("-∞" if bounds[0] is None else f"{bounds[0]:g}"),
-        ("∞" if bounds[1] is None else f"{bounds[1]:g}"),
-    )
-    return f"band: {band}, clipped to [{lo}, {hi}]"
+    lo, hi = bounds
+    if lo is None:
+        return f"band: {band}, clipped to ≤ {hi:g}"
+    if hi is None:
+        return f"band: {band}, clipped to ≥ {lo:g}"
+    return f"band: {band}, clipped to [{lo:g}, {hi:g}]"
 
 
 class FigureResult(NamedTuple):
@@ -251,7 +253,9 @@ def _two_panel(
         title=f"(b) {curve_label('real', compare_eps)} vs baseline",
         integer_x=integer_x,
     )
-    fig.suptitle(f"{suptitle} ({_band_note(band, bounds)}; n = seeds per curve)")
+    profiles = sorted({str(p) for p in df["profile"].dropna().unique()}) if "profile" in df else []
+    where = f", profile {', '.join(profiles)}" if profiles else ""
+    fig.suptitle(f"{suptitle}{where} ({_band_note(band, bounds)}; n = seeds per curve)")
     data = pd.concat([agg_a.assign(panel="a"), agg_b.assign(panel="b")], ignore_index=True)
     all_curves = list(dict.fromkeys(curves_a + curves_b))
     return FigureResult(
@@ -593,7 +597,7 @@ def adversary(
     ax_c.axhline(0, color="0.5", linewidth=0.6)
     ax_c.set_xlabel(f"disagreement ({unit})")
     ax_c.set_ylabel("worst-member rate − random rate")
-    ax_c.set_title("(c) leverage vs disagreement")
+    ax_c.set_title("(c) greedy − random rate vs disagreement")
     if adv_curves:
         ax_c.legend(frameon=False, fontsize="small")
     style_ax(ax_c)

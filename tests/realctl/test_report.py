@@ -455,7 +455,11 @@ def test_bands_are_clipped_to_the_metrics_range(build, env, values, low, high):
         assert (res.data["lo"] >= low).all()
     # The mean is untouched; only the band is clipped, and the figure says so.
     np.testing.assert_allclose(res.data["mean"].to_numpy()[:2], raw["mean"].to_numpy()[:2])
-    assert "clipped to [" in res.figure.get_suptitle()
+    title = res.figure.get_suptitle()
+    if low is None:  # Pendulum: one finite side, no "[-inf, 0]"
+        assert f"clipped to ≤ {high:g}" in title and "∞" not in title, title
+    else:
+        assert f"clipped to [{low:g}, {high:g}]" in title, title
 
 
 def test_legend_says_seeds_per_curve_and_iterations_get_integer_ticks(store):
