@@ -8,7 +8,10 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 DOCS = [ROOT / "README.md", ROOT / "experiments.toml", *sorted((ROOT / "docs").glob("*.md"))]
-HISTORY = re.compile(r"\bissues? #?\d+|\(#\d+\)|\bthis work period\b|\bthis round\b", re.I)
+HISTORY = re.compile(
+    r"\bissues? #?\d+|\(#\d+\)|\bthis work period\b|\bthis round\b|\bsessions? \d+|\bthis session\b",
+    re.I,
+)
 
 
 def test_no_document_refers_to_the_development_history():
