@@ -369,15 +369,6 @@ class ContinuousConfig:
 CellConfig = FrozenLakeConfig | ContinuousConfig
 
 
-def config_class(env: str) -> type[FrozenLakeConfig] | type[ContinuousConfig]:
-    """The config dataclass for an env name."""
-    if env == "frozenlake":
-        return FrozenLakeConfig
-    if env in CONTINUOUS_ENVS:
-        return ContinuousConfig
-    raise ConfigError("env", f"unknown env {env!r}; expected one of {', '.join(ENVS)}")
-
-
 ENVS: tuple[str, ...] = ("frozenlake", *CONTINUOUS_ENVS)
 
 

@@ -13,7 +13,6 @@ import json
 import os
 import re
 import socket
-import sys
 import tempfile
 import time
 from collections.abc import Callable, Iterator, Mapping
@@ -324,7 +323,3 @@ def end_run(c, run_id: str, status: str, reason: str | None = None) -> None:
 
 def log_text(c, run_id: str, text: str, name: str) -> None:
     retry(lambda: c.log_text(run_id, text, name))
-
-
-def eprint(*args: object) -> None:
-    print(*args, file=sys.stderr, flush=True)

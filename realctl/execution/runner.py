@@ -237,10 +237,6 @@ class Summary:
     interrupted: str | None = None  # the signal's name
 
 
-class Interrupted(Exception):
-    pass
-
-
 class LocalRunner:
     """Runs cells as worker processes, at most `opts.jobs` at once."""
 

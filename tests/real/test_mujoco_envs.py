@@ -239,12 +239,11 @@ def test_the_configs_know_the_tasks_and_name_a_bad_key():
         ConfigError,
         ContinuousConfig,
         RobustnessConfig,
-        config_class,
         default_robustness,
     )
 
     for env in TASKS:
-        assert config_class(env) is ContinuousConfig
+        assert ContinuousConfig(env=env).env == env
         rcfg = default_robustness(env)
         assert [n for n, _ in rcfg.sweep] == ["pole_mass", "cart_mass", "damping"]
         assert all(1.0 in v and min(v) <= 0.5 and max(v) >= 2.0 for _, v in rcfg.sweep)
