@@ -226,11 +226,15 @@ def _read(path: Path) -> tuple[dict[str, Any], dict[str, dict[str, Any]], dict[s
     return manifest, records, files
 
 
-def _store_run(c, exp_id: str, rid: str, rec: dict[str, Any], arts: dict[str, bytes]) -> None:
+def _store_run(
+    c, exp_id: str, rid: str, rec: dict[str, Any], arts: dict[str, bytes], bundle: str = ""
+) -> None:
     """Create one run from its record; FINISHED only once every part of it is stored."""
     from mlflow.entities import Metric, Param
 
     tags = {TAG_IMPORTED_FROM: rid, **rec["tags"]}  # carried on: the run where it first ran
+    if bundle:  # the file a reader can get the run from (REPORT.md names it)
+        tags[schema.TAG_BUNDLE] = bundle
     run = store.retry(
         lambda: c.create_run(
             exp_id, start_time=rec["start_time"], tags=tags, run_name=rec["run_name"]
@@ -281,7 +285,7 @@ def import_bundle(path: Path, uri: str) -> ImportSummary:
             continue
         prefix = f"runs/{rid}/artifacts/"
         arts = {k[len(prefix) :]: v for k, v in files.items() if k.startswith(prefix)}
-        _store_run(c, exp_id, rid, rec, arts)
+        _store_run(c, exp_id, rid, rec, arts, path.name)
         done_cells.add(rec["tags"][schema.TAG_CELL])
         imported.append(rec["run_name"])
     return ImportSummary(experiment=name, imported=tuple(imported), skipped=tuple(skipped))

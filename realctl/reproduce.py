@@ -423,7 +423,9 @@ def report_all(
         )
         for g, d in data.items()
     ]
+    bundles = pd.concat([d.records["bundle"] for d in data.values()]) if data else pd.Series()
     text = markdown.render(
+        sources=markdown.sources_line(bundles),
         profile=profile,
         profile_description=description,
         tracking_uri=tracking_uri,

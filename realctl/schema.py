@@ -33,6 +33,7 @@ TAG_FAILURE = "realctl.failure"  # why a run ended FAILED or KILLED
 # attempt is also moved to MLflow's deleted lifecycle, out of the UI's default runs view (the
 # grouped mean curve there would average it in); realctl still reads it (status counts it).
 TAG_SUPERSEDED_BY = "realctl.superseded_by"
+TAG_BUNDLE = "realctl.bundle"  # on an imported run: the bundle file's name it came from
 TAG_EXPECTED_POINTS = "realctl.expected_points"  # points of eval/return a finished run must hold
 # The swept fields of a cell of a grid with a [sweep] (absent otherwise): a JSON object
 # {field: value as in the params}, in the grid's sweep order.

@@ -487,6 +487,7 @@ RECORD_COLUMNS = (
     "numerics",
     "cpu",
     "params",
+    "bundle",
 )
 
 
@@ -508,6 +509,7 @@ def run_records(
         row["code_version"] = run.data.tags.get(schema.TAG_CODE_VERSION, "")
         row.update(machine_fields(run.data.tags, run.data.params))
         row["params"] = dict(run.data.params)
+        row["bundle"] = run.data.tags.get(schema.TAG_BUNDLE, "")
         rows.append(row)
     frame = pd.DataFrame(rows, columns=list(RECORD_COLUMNS))
     return frame.astype({"eps": float, "seed": "int64", "end_time": float})

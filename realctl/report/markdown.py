@@ -76,6 +76,7 @@ def render(
     robustness: str = "",
     aggregate: str = "",
     beside: str = "",
+    sources: str = "",
 ) -> str:
     generated = generated or _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M UTC")
     L: list[str] = []
@@ -91,8 +92,9 @@ def render(
     if profile_description:
         L.append(f"*{profile_description}*")
         L.append("")
+    origin = sources or f"from `{shown_uri(tracking_uri)}`"
     L.append(
-        f"Generated {generated} by realctl `{report_version}` from `{shown_uri(tracking_uri)}`. "
+        f"Generated {generated} by realctl `{report_version}` {origin}. "
         f"Curves: mean over seeds, band = {band} over seeds. Only FINISHED runs are used."
     )
     L.append("")
@@ -193,3 +195,14 @@ def render(
 def _machines(counts: dict[str, int]) -> str:
     """``"cpu AVX2, fp32 (50 runs)"``: the CPU kinds (and precisions) the numbers came from."""
     return "; ".join(f"{k} ({n} run{'' if n == 1 else 's'})" for k, n in counts.items())
+
+
+def sources_line(bundles: pd.Series) -> str:
+    """Where a reader gets the report's runs: "" (then the store is named) unless every run
+    came from a bundle (`realctl import`), then "from the runs of N bundles (a.tar.gz, ...)";
+    a store only its author can open says nothing to a reader."""
+    names = [str(b) for b in bundles]
+    if not names or not all(names):
+        return ""
+    distinct = sorted(set(names))
+    return f"from the runs of {len(distinct)} bundle(s) ({', '.join(f'`{b}`' for b in distinct)})"

@@ -68,7 +68,11 @@ def test_round_trip_keeps_every_point_param_tag_time_and_artifact(source, tmp_pa
         assert new.info.run_name == old.info.run_name
         assert (new.info.start_time, new.info.end_time) == (old.info.start_time, old.info.end_time)
         assert new.data.params == old.data.params
-        assert new.data.tags == {**old.data.tags, TAG_IMPORTED_FROM: old.info.run_id}
+        assert new.data.tags == {
+            **old.data.tags,
+            TAG_IMPORTED_FROM: old.info.run_id,
+            schema.TAG_BUNDLE: "frozenlake.tar.gz",  # what REPORT.md names as the source
+        }
         assert set(new.data.metrics) == set(old.data.metrics)
         for key in old.data.metrics:
             pts = [
@@ -91,6 +95,13 @@ def test_round_trip_keeps_every_point_param_tag_time_and_artifact(source, tmp_pa
         for u in (source.uri, target)
     ]
     assert frames[0].equals(frames[1])
+    records = col.run_records(target, "frozenlake", "paper")
+    from realctl.report import markdown
+
+    assert markdown.sources_line(records["bundle"]) == (
+        "from the runs of 1 bundle(s) (`frozenlake.tar.gz`)"
+    )
+    assert markdown.sources_line(col.run_records(source.uri, "frozenlake", "paper")["bundle"]) == ""
 
 
 def test_bundle_bytes_are_stable_and_imports_do_not_duplicate(source, tmp_path):
