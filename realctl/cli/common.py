@@ -268,3 +268,21 @@ def unwrap_help(app: typer.Typer) -> typer.Typer:
             paragraphs.append("\n".join(lines))
         info.help = "\n\n".join(paragraphs)
     return app
+
+
+def hide_flag_types() -> None:
+    """Show no ``<bool>`` beside a flag in --help (typer 0.29 prints one for every option,
+    so `--help <bool>` read as if it took a value). Options with values keep their type."""
+    from typer.core import TyperOption
+
+    if getattr(TyperOption, "_realctl_flag_types_hidden", False):
+        return
+    shown = TyperOption.display_type_rich
+
+    def display_type_rich(self, ctx):
+        if self.is_flag and self.metavar is None:
+            return None
+        return shown(self, ctx)
+
+    TyperOption.display_type_rich = display_type_rich
+    TyperOption._realctl_flag_types_hidden = True

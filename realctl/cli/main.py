@@ -8,7 +8,7 @@ import typer
 from typer.core import TyperGroup
 
 from realctl.cli import bundle, export, report, reproduce, robustness, run, status, ui
-from realctl.cli.common import unwrap_help, usage_line
+from realctl.cli.common import hide_flag_types, unwrap_help, usage_line
 from realctl.version import code_version
 
 try:  # typer >= 0.20 carries its own copy of click
@@ -85,6 +85,7 @@ app.command("reproduce")(reproduce.reproduce)
 app.command("robustness")(robustness.robustness)
 unwrap_help(app)
 unwrap_help(report.app)
+hide_flag_types()
 
 
 def main() -> None:

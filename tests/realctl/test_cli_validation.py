@@ -341,3 +341,15 @@ def test_command_help_is_one_line_a_paragraph_and_names_no_internal_env(tmp_path
     with pytest.raises(GridError) as info:
         load(bad)
     assert "did you mean 'frozenlake'" in str(info.value) and "probe" not in str(info.value)
+
+
+def test_help_shows_no_type_beside_a_flag():
+    from typer.testing import CliRunner
+
+    from realctl.cli.main import app
+
+    runner = CliRunner()
+    for args in (["--help"], ["run", "--help"], ["report", "all", "--help"]):
+        out = runner.invoke(app, args, terminal_width=120).output
+        assert "<bool>" not in out and "--help" in out, args
+    assert "<int>" in runner.invoke(app, ["run", "--help"], terminal_width=120).output
