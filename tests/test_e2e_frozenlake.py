@@ -257,7 +257,7 @@ def test_report_adversary_draws_the_diagnostics_from_the_store(smoke_store):
     assert len(prov["run_ids"]) == 10  # the baseline's runs too (disagreement panel)
     got = pd.read_csv(out / "adversary_frozenlake.csv")
     assert list(got.columns) == list(figures.ADVERSARY_COLUMNS)
-    assert set(got.panel) == {"a", "b", "c"}
+    assert set(got.panel) == {"a", "b", "c", "summary"}
     assert set(got[got.panel == "b"].variant) == {"real", "mean"}
     assert set(got[got.panel == "a"].variant) == {"real"}
     c, runs = _runs(smoke_store)
@@ -275,3 +275,16 @@ def test_report_adversary_draws_the_diagnostics_from_the_store(smoke_store):
             vals.setdefault((eps, figures.LEVERAGE, step), []).append(w[step] - rnd[step])
     for _, row in got[got.metric.isin([figures.PICKS_WORST, figures.LEVERAGE])].iterrows():
         assert row["mean"] == pytest.approx(np.mean(vals[(row.eps, row.metric, int(row.step))]))
+    # The summary's greedy rate: per run the mean over its first (here: all 3) points, then
+    # the mean over seeds; recomputed from the stored points.
+    per_run: dict[float, list[float]] = {}
+    for r in runs:
+        if r.data.tags[schema.TAG_VARIANT] == "real":
+            pts = c.get_metric_history(r.info.run_id, figures.PICKS_WORST)
+            per_run.setdefault(float(r.data.tags[schema.TAG_EPS]), []).append(
+                np.mean([m.value for m in pts])
+            )
+    summary = got[(got.panel == "summary") & (got.metric == "greedy")]
+    assert len(summary) == 2 * len(per_run)  # first and last window per instance
+    for _, row in summary.iterrows():
+        assert row["mean"] == pytest.approx(np.mean(per_run[row.eps]))

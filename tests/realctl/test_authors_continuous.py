@@ -20,6 +20,7 @@ SWITCHES = set(NEUTRAL) - {
     "bootstrap",
     "ppo_target_kl",
     "ppo_max_grad_norm",
+    "adversary_kind",
 }  # beyond the thesis
 
 

@@ -210,7 +210,9 @@ def test_cells_keep_the_runners_niceness_in_their_new_session(tmp_path):
     if not _can_set_autogroup_nice():
         pytest.skip("this machine does not let a session set its scheduling group's nice")
     # Under `nice -n 7`: the fork server (whose forked cells share its session) and a spawned
-    # worker each lead a new session, and that session's scheduling group must be at nice 7.
+    # worker each lead a new session, and that session's scheduling group must be at nice 7
+    # more than the test's own (`make test` may itself run niced).
+    want = str(os.nice(0) + 7)
     script = (
         "import os, sys\n"
         "from pathlib import Path\n"
@@ -229,7 +231,7 @@ def test_cells_keep_the_runners_niceness_in_their_new_session(tmp_path):
         timeout=120,
         check=True,
     )
-    assert out.stdout.strip() == "7", out.stderr
+    assert out.stdout.strip() == want, out.stderr
     spec = {"env": "probe", "seed": 0, "config": {"iterations": 1000, "seconds_per_iter": 1}}
     spec |= {"tracking_uri": uri_for(tmp_path), "run_id": "none", "parent_pid": os.getpid()}
     (tmp_path / "spec.json").write_text(json.dumps(spec))
@@ -241,7 +243,7 @@ def test_cells_keep_the_runners_niceness_in_their_new_session(tmp_path):
         stderr=subprocess.DEVNULL,
     )
     try:
-        assert wait_for(lambda: _autogroup_nice(worker.pid) == "7", timeout=60)
+        assert wait_for(lambda: _autogroup_nice(worker.pid) == want, timeout=60)
     finally:
         os.killpg(worker.pid, signal.SIGKILL)
         worker.wait()
