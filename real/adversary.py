@@ -78,11 +78,15 @@ class Adversary:
         l2_input: bool = False,
         act: type[nn.Module] = nn.Tanh,
     ) -> None:
-        self.net = mlp(obs_dim + act_dim, hidden, n_members, generator, act, l2_input=l2_input)
+        self.net = self._net(obs_dim, act_dim, n_members, hidden, generator, act, l2_input)
         self.net = self.net.to(device)
         self.opt = torch.optim.Adam(self.net.parameters(), lr=lr)
         self.n_members, self.eps, self.epochs, self.minibatch = n_members, eps, epochs, minibatch
         self.gen = generator
+
+    def _net(self, obs_dim, act_dim, n_members, hidden, generator, act, l2_input) -> nn.Module:
+        """(B, o + a) -> (B, N): one logit per member index."""
+        return mlp(obs_dim + act_dim, hidden, n_members, generator, act, l2_input=l2_input)
 
     def _inputs(self, obs: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
         return torch.cat([obs, act], -1)
@@ -160,29 +164,17 @@ class ScorerAdversary(Adversary):
 
     kind = "scorer"
 
-    def __init__(
-        self,
-        ensemble,
-        obs_dim: int,
-        act_dim: int,
-        n_members: int,
-        hidden: Sequence[int],
-        *,
-        eps: float,
-        lr: float,
-        epochs: int,
-        minibatch: int,
-        generator: torch.Generator,
-        device: torch.device | str = "cpu",
-        l2_input: bool = False,
-        act: type[nn.Module] = nn.Tanh,
-    ) -> None:
-        net = mlp(2 * obs_dim + act_dim, hidden, 1, generator, act, l2_input=l2_input)
-        self.net = _SharedScore(net).to(device)
-        self.opt = torch.optim.Adam(self.net.parameters(), lr=lr)
-        self.n_members, self.eps, self.epochs, self.minibatch = n_members, eps, epochs, minibatch
-        self.gen = generator
+    def __init__(self, ensemble, *args, **kwargs) -> None:
+        """`ensemble` (the one imagination steps with), then `Adversary`'s arguments."""
         self.ensemble = ensemble
+        super().__init__(*args, **kwargs)
+
+    def _net(self, obs_dim, act_dim, n_members, hidden, generator, act, l2_input) -> nn.Module:
+        """(B, N, 2o + a) -> (B, N): one shared MLP's score of each member's features."""
+        del n_members  # one net for every member
+        return _SharedScore(
+            mlp(2 * obs_dim + act_dim, hidden, 1, generator, act, l2_input=l2_input)
+        )
 
     def _inputs(self, obs: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
         # The ensemble is the one imagination stepped with (it is refitted only before the next

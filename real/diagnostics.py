@@ -134,13 +134,19 @@ def tabular_picks_worst(
     (N, S, A, S), terminal (S,) bool, reward (S,). The worst member at (s, a) is the one whose
     p(.|s,a) gives the lowest `tabular_member_values`.
     """
+    values, greedy = _tabular_points(q_main, q_adv, model_probs, terminal, reward, gamma)
+    uniform = np.full_like(greedy, 1.0 / greedy.shape[-1])
+    return pick_worst_rate(greedy, values), pick_worst_rate(uniform, values)
+
+
+def _tabular_points(q_main, scores, model_probs, terminal, reward, gamma):
+    """Over non-terminal (s, a): the members' values (P, N) and the greedy pick of ``scores``
+    (S, A, N), as pick probabilities (P, N)."""
     keep = ~np.asarray(terminal, dtype=bool)
     values = tabular_member_values(q_main, model_probs, terminal, reward, gamma)[keep]
     n = values.shape[-1]
-    values = values.reshape(-1, n)
-    greedy = greedy_pick_probs(np.asarray(q_adv)[keep].reshape(-1, n))
-    uniform = np.full_like(greedy, 1.0 / n)
-    return pick_worst_rate(greedy, values), pick_worst_rate(uniform, values)
+    greedy = greedy_pick_probs(np.asarray(scores)[keep].reshape(-1, n))
+    return values.reshape(-1, n), greedy
 
 
 def tabular_adversary_scores(
@@ -179,11 +185,8 @@ def tabular_sampled_picks_worst(
 ) -> float:
     """FrozenLake ``adversary/picks_worst_sampled``: `tabular_picks_worst`'s rate for the
     eps-greedy pick, (1 - eps) x greedy(scores) + eps / N, over non-terminal (s, a)."""
-    keep = ~np.asarray(terminal, dtype=bool)
-    values = tabular_member_values(q_main, model_probs, terminal, reward, gamma)[keep]
-    n = values.shape[-1]
-    greedy = greedy_pick_probs(np.asarray(scores)[keep].reshape(-1, n))
-    return pick_worst_rate((1.0 - eps) * greedy + eps / n, values.reshape(-1, n))
+    values, greedy = _tabular_points(q_main, scores, model_probs, terminal, reward, gamma)
+    return pick_worst_rate((1.0 - eps) * greedy + eps / greedy.shape[-1], values)
 
 
 def prediction_spread(means: np.ndarray, scale: np.ndarray) -> float:

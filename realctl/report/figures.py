@@ -533,27 +533,9 @@ def adversary(
     agg_w = aggregate(df, PICKS_WORST, band, curves=adv_curves)
     agg_r = aggregate(df, PICKS_WORST_RANDOM, band, curves=adv_curves)
     plot_curves(ax_a, agg_w, xlabel=xlabel, ylabel="fraction of (s, a)", legend=False)
-    for _, rows in agg_r.groupby("label", sort=False):
-        first = rows.iloc[0]
-        eps = None if pd.isna(first["eps"]) else float(first["eps"])
-        ax_a.plot(
-            rows["step"],
-            rows["mean"],
-            color=curve_color(first["variant"], eps),
-            linestyle="--",
-            linewidth=1.0,
-        )
+    _mean_lines(ax_a, agg_r, linestyle="--", linewidth=1.0)
     agg_s = aggregate(df, PICKS_WORST_SAMPLED, band, curves=adv_curves)
-    for _, rows in agg_s.groupby("label", sort=False):
-        first = rows.iloc[0]
-        eps = None if pd.isna(first["eps"]) else float(first["eps"])
-        ax_a.plot(
-            rows["step"],
-            rows["mean"],
-            color=curve_color(first["variant"], eps),
-            linestyle=":",
-            linewidth=1.2,
-        )
+    _mean_lines(ax_a, agg_s, linestyle=":", linewidth=1.2)
     if not agg_s.empty:
         ax_a.plot([], [], color="0.4", linestyle=":", linewidth=1.2, label="members used (dotted)")
         parts += [agg_s.assign(panel="a", metric=PICKS_WORST_SAMPLED)]
@@ -619,6 +601,15 @@ def adversary(
     data = data.reindex(columns=list(ADVERSARY_COLUMNS))
     warn = seed_warning(df, DISAGREEMENT, disagree_curves, expected_seeds)
     return FigureResult(fig, data, warn)
+
+
+def _mean_lines(ax, agg: pd.DataFrame, **style) -> None:
+    """Each curve's mean of `agg` on ``ax`` in its instance's colour, no band (``style``:
+    matplotlib line keywords)."""
+    for _, rows in agg.groupby("label", sort=False):
+        first = rows.iloc[0]
+        eps = None if pd.isna(first["eps"]) else float(first["eps"])
+        ax.plot(rows["step"], rows["mean"], color=curve_color(first["variant"], eps), **style)
 
 
 def adversary_summary(df: pd.DataFrame, window: int = SUMMARY_WINDOW) -> pd.DataFrame:
