@@ -182,3 +182,17 @@ def test_signal_share_is_the_picks_reach_over_the_signals_std() -> None:
     assert continuous_picks_worst(np.array([[0.0, 1.0]]), np.array([[1.0, 0.0]])) == (1.0, 0.5)
     for bad in (0.0, float("nan"), float("inf")):
         assert math.isnan(signal_share(values, 0.5, bad))
+
+
+def test_worst_persistence_by_hand():
+    from real.diagnostics import WorstPersistence, unique_worst
+
+    # Three probe points, three members; a tie for worst at point 2 in the second iteration.
+    first = np.array([[0.0, 1.0, 2.0], [5.0, 4.0, 3.0], [1.0, 0.0, 1.0]])
+    second = np.array([[0.0, 1.0, 2.0], [3.0, 4.0, 5.0], [0.0, 0.0, 1.0]])
+    assert unique_worst(second).tolist() == [0, 0, -1]
+    p = WorstPersistence()
+    assert math.isnan(p.update(first))  # nothing to compare with yet
+    assert p.update(second) == 0.5  # point 0 kept its worst member, point 1 did not, 2 tied
+    assert p.update(second) == 1.0
+    assert math.isnan(WorstPersistence().update(np.ones((2, 3))))
