@@ -577,6 +577,17 @@ def adversary(
             label=f"{curve_label(*curve)} (r={r:.2f})",
         )
     ax_c.axhline(0, color="0.5", linewidth=0.6)
+    off = _clip_outliers(ax_c, agg_l["mean"].to_numpy(dtype=float))
+    if off:
+        ax_c.annotate(
+            f"{off} point{'s' if off > 1 else ''} off the axis",
+            xy=(0.99, 0.01),
+            xycoords="axes fraction",
+            ha="right",
+            va="bottom",
+            fontsize="x-small",
+            color="0.4",
+        )
     ax_c.set_xlabel(f"disagreement ({unit})")
     ax_c.set_ylabel("worst-member rate − random rate")
     ax_c.set_title("(c) greedy − random rate vs disagreement")
@@ -601,6 +612,22 @@ def adversary(
     data = data.reindex(columns=list(ADVERSARY_COLUMNS))
     warn = seed_warning(df, DISAGREEMENT, disagree_curves, expected_seeds)
     return FigureResult(fig, data, warn)
+
+
+def _clip_outliers(ax, y: np.ndarray, keep: float = 0.98) -> int:
+    """Fit ``ax``'s y range to the central ``keep`` share of ``y`` (padded by its spread) when a
+    few far points would otherwise stretch it; returns how many points fall outside (0: the
+    range is left alone)."""
+    y = y[np.isfinite(y)]
+    if len(y) < 20:
+        return 0
+    lo, hi = np.quantile(y, [(1 - keep) / 2, (1 + keep) / 2])
+    pad = 0.25 * (hi - lo) if hi > lo else 0.05
+    lo, hi = lo - pad, hi + pad
+    outside = int(((y < lo) | (y > hi)).sum())
+    if outside:
+        ax.set_ylim(lo, hi)
+    return outside
 
 
 def _mean_lines(ax, agg: pd.DataFrame, **style) -> None:

@@ -83,3 +83,17 @@ def test_the_baseline_has_no_summary_row():
     base = df.assign(variant="mean", eps=np.nan, run_id=df["run_id"] + "b")
     summary = figures.adversary_summary(pd.concat([df, base]), window=2)
     assert set(summary["label"]) == {"REAL ε=0"}
+
+
+def test_one_far_point_does_not_stretch_the_leverage_axis():
+    from matplotlib.figure import Figure
+
+    ax = Figure().subplots()
+    y = np.r_[np.linspace(-0.1, 0.1, 60), 0.9]  # one outlier at 0.9
+    ax.scatter(np.arange(len(y)), y)
+    assert figures._clip_outliers(ax, y) == 1
+    lo, hi = ax.get_ylim()
+    assert hi < 0.9 and lo <= -0.09 and hi >= 0.09
+    ax2 = Figure().subplots()
+    ax2.scatter(np.arange(60), np.linspace(-0.1, 0.1, 60))
+    assert figures._clip_outliers(ax2, np.linspace(-0.1, 0.1, 60)) == 0  # nothing far: untouched
