@@ -58,7 +58,7 @@ def grid_status(
         keys = {k for cell in cells for k in cell.keys}
         hidden = sum(
             1
-            for r in store.search_cell_runs(c, exp_id)
+            for r in store.search_cell_runs(c, exp_id, deleted=True)
             if schema.TAG_SUPERSEDED_BY in r.data.tags and r.data.tags.get(schema.TAG_CELL) in keys
         )
     return GridStatus(grid, profile, states, repaired, hidden)

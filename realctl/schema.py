@@ -31,7 +31,7 @@ TAG_ITERATION = "realctl.iteration"  # "i/n"
 TAG_FAILURE = "realctl.failure"  # why a run ended FAILED or KILLED
 # On a FAILED or KILLED attempt of a cell that a later run finished: that run's id. Such an
 # attempt is also moved to MLflow's deleted lifecycle, out of the UI's default runs view (the
-# grouped mean curve there would average it in); realctl still reads it (status counts it).
+# grouped mean curve there would average it in); `realctl status` counts it.
 TAG_SUPERSEDED_BY = "realctl.superseded_by"
 TAG_BUNDLE = "realctl.bundle"  # on an imported run: the bundle file's name it came from
 TAG_EXPECTED_POINTS = "realctl.expected_points"  # points of eval/return a finished run must hold

@@ -187,9 +187,10 @@ def experiment_id(c, name: str) -> str | None:
     return None if exp is None else exp.experiment_id
 
 
-def search_cell_runs(c, exp_id: str) -> list[Any]:
-    """Every run of the experiment (all statuses, the superseded attempts that
-    `hide_superseded_attempts` moved out of the UI's view included), newest first."""
+def search_cell_runs(c, exp_id: str, *, deleted: bool = False) -> list[Any]:
+    """Every active run of the experiment (all statuses), newest first; with ``deleted`` the
+    deleted ones instead (among them the attempts `hide_superseded_attempts` moved out of the
+    UI's view). A run a user deleted in the UI is not read as the cell's run, so it reruns."""
     from mlflow.entities import ViewType
 
     runs: list[Any] = []
@@ -200,7 +201,7 @@ def search_cell_runs(c, exp_id: str) -> list[Any]:
             max_results=1000,
             order_by=["attribute.start_time DESC"],
             page_token=token,
-            run_view_type=ViewType.ALL,
+            run_view_type=ViewType.DELETED_ONLY if deleted else ViewType.ACTIVE_ONLY,
         )
         runs.extend(page)
         token = page.token

@@ -280,8 +280,9 @@ def test_a_killed_attempt_leaves_the_uis_view_once_its_cell_finishes(tmp_path):
     # The UI's default view: exactly one run per cell, each FINISHED.
     assert len(shown) == 3 and {r.info.status for r in shown} == {"FINISHED"}
     assert len({r.data.tags[schema.TAG_CELL] for r in shown}) == 3
-    gone = {r.info.run_id: r for r in runs(tmp_path) if r.info.run_id in killed}
-    assert len(gone) == 2  # kept, and realctl still reads them
+    deleted = store.search_cell_runs(c, exp.experiment_id, deleted=True)
+    gone = {r.info.run_id: r for r in deleted if r.info.run_id in killed}
+    assert len(gone) == 2  # kept (restorable), out of the active view
     for r in gone.values():
         assert r.info.lifecycle_stage == "deleted" and r.info.status == "KILLED"
         assert r.data.tags[schema.TAG_SUPERSEDED_BY] in {s.info.run_id for s in shown}
