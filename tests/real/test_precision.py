@@ -13,6 +13,8 @@ from torch import nn
 
 from real.models import precision
 
+EXPECTED_EQUIVALENT = frozenset({"cartpole"})
+
 
 @pytest.mark.parametrize(
     ("units", "env", "asked", "used"),
@@ -28,11 +30,22 @@ from real.models import precision
 def test_auto_picks_bf16_only_with_native_units_and_shown_equivalence(
     monkeypatch, units, env, asked, used
 ):
+    # The mechanism, with CartPole as the env shown equivalent (whatever the evidence says now:
+    # test_the_equivalent_envs_are_the_evidences pins that).
+    monkeypatch.setattr(precision, "BF16_EQUIVALENT_ENVS", frozenset({"cartpole"}))
     monkeypatch.setenv(precision.BF16_UNITS_ENV, units)
     assert precision.resolve(asked, env) == used
 
 
+def test_the_equivalent_envs_are_the_evidences():
+    # docs/REPRODUCTION.md, "Precision": Pendulum not shown at 10 paired seeds under the adopted
+    # PPO (2026-12-24); CartPole's retest under it is under way, so
+    # CartPole keeps its earlier verdict until it ends.
+    assert precision.BF16_EQUIVALENT_ENVS == EXPECTED_EQUIVALENT
+
+
 def test_auto_reads_this_cpu_by_default(monkeypatch):
+    monkeypatch.setattr(precision, "BF16_EQUIVALENT_ENVS", frozenset({"cartpole"}))
     monkeypatch.delenv(precision.BF16_UNITS_ENV, raising=False)
     monkeypatch.setattr(precision, "_cpu_flags", lambda: {"avx2", "avx512f", "amx_bf16"})
     assert precision.resolve("auto", "cartpole") == "bf16"
