@@ -54,11 +54,15 @@ def realctl(args: list[str], cwd: Path, **kw) -> subprocess.Popen:
     )
 
 
-def runs(tmp: Path, grid="probe", profile="paper") -> list:
+def runs(tmp: Path, grid="probe", profile="paper", deleted=False) -> list:
+    """The grid's active runs, newest first; with ``deleted`` the hidden ones instead (the
+    superseded attempts of cells a retry finished)."""
     # open_store takes the schema lock: a realctl still creating the store is waited for.
     c = store.open_store(uri_for(tmp))
     exp = c.get_experiment_by_name(schema.experiment_name(grid, profile))
-    return [] if exp is None else store.search_cell_runs(c, exp.experiment_id)
+    if exp is None:
+        return []
+    return store.search_cell_runs(c, exp.experiment_id, deleted=deleted)
 
 
 def statuses(tmp: Path, **kw) -> dict[str, list[str]]:

@@ -139,10 +139,13 @@ def test_killed_fork_server_fails_its_cells_and_the_grid_goes_on(tmp_path):
     for pid in workers:
         assert not store.pid_alive(pid)  # they died with the server (PR_SET_PDEATHSIG)
     st = statuses(tmp_path)
-    assert len(st) == 6 and all(v[-1] == "FINISHED" for v in st.values())
-    failed = [r for r in runs(tmp_path) if r.info.status == "FAILED"]
-    assert {r.info.run_id for r in failed} == interrupted
-    assert all("SIGKILL" in r.data.tags[schema.TAG_FAILURE] for r in failed)
+    assert len(st) == 6 and all(v == ["FINISHED"] for v in st.values())
+    # The interrupted attempts failed, and their retries' success hid them from the UI's view.
+    hidden = runs(tmp_path, deleted=True)
+    assert {r.info.run_id for r in hidden} == interrupted
+    assert all(r.info.status == "FAILED" for r in hidden)
+    assert all("SIGKILL" in r.data.tags[schema.TAG_FAILURE] for r in hidden)
+    assert all(r.data.tags.get(schema.TAG_SUPERSEDED_BY) for r in hidden)
 
 
 def test_sigkill_of_runner_takes_the_fork_server_and_cells(tmp_path):
