@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
+import functools
 import hashlib
 import itertools
 import json
@@ -196,11 +197,11 @@ class Cell:
     sweep: tuple[tuple[str, Any], ...] = ()
     sweep_changed: tuple[tuple[str, Any], ...] = ()
 
-    @property
+    @functools.cached_property
     def key(self) -> str:
         """Hash of the resolved cell: env, seed and every config field but the execution
         fields (the realctl.cell tag)."""
-        return self._hash(hashed_fields(self.env, self.config))
+        return self._hash(_hashed_config(self.env, self.config))
 
     @property
     def legacy_keys(self) -> tuple[str, ...]:
@@ -209,7 +210,7 @@ class Cell:
         extra = LEGACY_HASHED.get(_family(self.env), {})
         if not extra:
             return ()
-        return (self._hash({**hashed_fields(self.env, self.config), **extra}),)
+        return (self._hash({**_hashed_config(self.env, self.config), **_jsonable(extra)}),)
 
     @property
     def keys(self) -> tuple[str, ...]:
@@ -220,7 +221,7 @@ class Cell:
             "schema": CELL_SCHEMA,
             "env": self.env,
             "seed": self.seed,
-            "config": _jsonable(fields),
+            "config": fields,
         }
         blob = json.dumps(payload, sort_keys=True).encode()
         return hashlib.sha256(blob).hexdigest()[:16]
@@ -241,6 +242,13 @@ class Cell:
             out[k] = json.dumps(v) if isinstance(v, (list, tuple)) else str(v)
         out["eps"] = "none" if self.eps is None else repr(float(self.eps))
         return out
+
+
+@functools.lru_cache(maxsize=8192)
+def _hashed_config(env: str, config: Any) -> dict[str, Any]:
+    """`hashed_fields` as JSON-ready values, once per distinct config: the seeds of a grid share
+    one config, and loading experiments.toml hashes every cell of every profile. Read-only."""
+    return _jsonable(hashed_fields(env, config))
 
 
 def _family(env: str) -> str:
@@ -387,24 +395,25 @@ class Experiments:
             f"profiles.{profile}.{name}.sweep" if "sweep" in over else f"grids.{name}.sweep"
         )
         first = {k: v[0] for k, v in g.sweep}
+        names = {f.name for f in dataclasses.fields(cls)}
         for combo in g.combinations():
             changed = tuple((k, v) for k, v in combo if v != first[k])
             for variant, e in specs:
+                # The seed is the cell's, not its config's: one config serves every seed.
+                fields = dict(g.params, variant=variant, eps=0.0 if e is None else e)
+                fields.update(combo)
+                if g.env in CONTINUOUS_ENVS:
+                    fields["env"] = g.env
+                if device is not None and "device" in names:
+                    fields["device"] = device
+                if precision is not None and "precision" in names:
+                    fields["precision"] = precision
+                try:
+                    config = cls(**fields)
+                except ConfigError as err:
+                    at = sweep_where if err.field in dict(combo) else where
+                    raise GridError(self.source, f"{at}.{err.field}", err.problem) from None
                 for seed in seed_list:
-                    fields = dict(g.params, variant=variant, eps=0.0 if e is None else e)
-                    fields.update(combo)
-                    if g.env in CONTINUOUS_ENVS:
-                        fields["env"] = g.env
-                    names = {f.name for f in dataclasses.fields(cls)}
-                    if device is not None and "device" in names:
-                        fields["device"] = device
-                    if precision is not None and "precision" in names:
-                        fields["precision"] = precision
-                    try:
-                        config = cls(**fields)
-                    except ConfigError as err:
-                        at = sweep_where if err.field in dict(combo) else where
-                        raise GridError(self.source, f"{at}.{err.field}", err.problem) from None
                     cells.append(
                         Cell(name, profile, g.env, variant, e, seed, config, combo, changed)
                     )

@@ -36,7 +36,8 @@ from realctl.cli.common import TrackingOpt, fail, resolve_tracking_uri
 SHARED_VIEW_PREFIX = "mlflow.sharedViewState."
 VIEW_RUNS = "realctl-runs"
 VIEW_CURVES = "realctl-curves"
-_COLUMNS = ["params.`variant`", "params.`eps`", "params.`seed`"]
+# The final eval return (a run's latest value of the metric), then the cell's coordinates.
+_COLUMNS = ["metrics.`eval/return`", "params.`variant`", "params.`eps`", "params.`seed`"]
 
 
 # The chart sections (metric prefixes) in the order the charts view shows them: the thesis's
@@ -195,6 +196,10 @@ def ui(
         str(port),
         "--workers",
         "1",  # one user on loopback: 4 uvicorn workers only slow the start on small machines
+        # MLflow's server with a script that opens run pages in the model-training view on
+        # eval/return (realctl/ui_app.py).
+        "--app-name",
+        "realctl",
     ]
     env = dict(os.environ)
     # Browsing runs needs no GenAI job runner; with it, mlflow 3.x starts ~10 more processes

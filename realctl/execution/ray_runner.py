@@ -210,6 +210,7 @@ class RayRunner(LocalRunner):
                     timeout=self.opts.timeout,
                     stderr_tail=out["stderr_tail"],
                 )
+            self._hide_superseded(job)
         finally:
             if job.lock is not None:
                 job.lock.release()

@@ -456,14 +456,21 @@ class LocalRunner:
                 timeout=self.opts.timeout,
                 stderr_tail=_tail(job.stderr_path),
             )
-            if job.status == "FINISHED":  # under the lock: no other runner is on this cell
-                try:
-                    store.hide_superseded_attempts(self.c, self.exp_id, job.cell.key, job.run_id)
-                except Exception as err:  # only the UI's view: never fail a finished cell
-                    self.events.note(f"{job.cell.name}: earlier attempts left visible ({err})")
+            self._hide_superseded(job)
         finally:
             if job.lock is not None:
                 job.lock.release()
+
+    def _hide_superseded(self, job: Job) -> None:
+        """Once ``job`` finished its cell, the cell's FAILED/KILLED attempts leave the UI's
+        default view (`store.hide_superseded_attempts`). Both backends call it while they hold
+        the cell's lock, so no other runner is on the cell."""
+        if job.status != "FINISHED":
+            return
+        try:
+            store.hide_superseded_attempts(self.c, self.exp_id, job.cell.key, job.run_id)
+        except Exception as err:  # only the UI's view: never fail a finished cell
+            self.events.note(f"{job.cell.name}: earlier attempts left visible ({err})")
 
     def _kill_all(self, running: list[Job], why: str) -> list[Job]:
         for job in running:

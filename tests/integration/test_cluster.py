@@ -2,11 +2,14 @@
 
 1. The frozenlake smoke grid with `--backend ray --address auto` stores exactly the curves the
    local backend stores for the same cells (same seeds), and status/export read the server.
-2. A Ray worker killed mid-grid fails that attempt only; `--retries 1` completes the grid.
-3. Ctrl-C cancels the tasks and marks their runs KILLED; the same command resumes.
-4. `realctl ui` in headless Chromium: its runs URL opens MLflow's model-training view with eps,
-   seed and variant as columns; its curves URL groups the runs by instance in the chart view
-   (a chart of `eval/return`); screenshots in artifacts/.
+2. A Ray worker killed mid-grid fails that attempt only; `--retries 1` completes the grid, and
+   the failed attempt leaves the UI's default view (kept, deleted lifecycle), as locally.
+3. Ctrl-C cancels the tasks and marks their runs KILLED; the same command resumes and hides
+   them the same way.
+4. `realctl ui` in headless Chromium: its runs URL opens MLflow's model-training view with the
+   final eval/return, eps, seed and variant as columns; a run's page opened from the table is
+   in the same view, its metrics tab eval first; its curves URL groups the runs by instance in
+   the chart view (a chart of `eval/return`); screenshots in artifacts/.
 """
 
 from __future__ import annotations
@@ -79,6 +82,18 @@ def statuses(uri: str, grid: str, profile: str = "paper") -> dict[str, list[str]
     out: dict[str, list[str]] = {}
     if exp is not None:
         for r in reversed(store.search_cell_runs(c, exp.experiment_id)):
+            out.setdefault(r.info.run_name, []).append(r.info.status)
+    return out
+
+
+def hidden(uri: str, grid: str, profile: str = "paper") -> dict[str, list[str]]:
+    """run name -> statuses of its attempts a finished retry hid from the UI, oldest first."""
+    c = store.client(uri)
+    exp = c.get_experiment_by_name(schema.experiment_name(grid, profile))
+    out: dict[str, list[str]] = {}
+    if exp is not None:
+        for r in reversed(store.search_cell_runs(c, exp.experiment_id, deleted=True)):
+            assert r.data.tags.get(schema.TAG_SUPERSEDED_BY), r.info.run_name
             out.setdefault(r.info.run_name, []).append(r.info.status)
     return out
 
@@ -215,8 +230,9 @@ def test_ray_worker_killed_mid_grid_is_retried(mlflow_server, ray_env, tmp_path)
     st = statuses(mlflow_server, grid)
     assert len(st) == 6, st
     name = run.info.run_name
-    assert st[name] == ["FAILED", "FINISHED"], st
-    assert all(v == ["FINISHED"] for k, v in st.items() if k != name), st
+    # One active run per cell; the killed attempt is kept, out of the UI's default view.
+    assert all(v == ["FINISHED"] for v in st.values()), st
+    assert hidden(mlflow_server, grid) == {name: ["FAILED"]}
     failed = store.client(mlflow_server).get_run(run.info.run_id)
     assert "ray task failed" in failed.data.tags[schema.TAG_FAILURE], failed.data.tags
     for r in curves(mlflow_server, grid, "paper").values():
@@ -266,8 +282,8 @@ def test_ray_ctrl_c_kills_runs_and_rerun_resumes(mlflow_server, ray_env, tmp_pat
         res = realctl(args, env=ray_env, cwd=tmp_path)
         assert res.returncode == 0, res.stdout + res.stderr
     st = statuses(mlflow_server, grid)
-    assert len(st) == 4 and all(v[-1] == "FINISHED" for v in st.values()), st
-    assert all(st[k] == ["KILLED", "FINISHED"] for k in killed), st
+    assert len(st) == 4 and all(v == ["FINISHED"] for v in st.values()), st
+    assert hidden(mlflow_server, grid) == {k: ["KILLED"] for k in killed}
 
 
 def test_ui_lists_runs_and_charts_eval_return(local_smoke, tmp_path):
@@ -315,6 +331,21 @@ def test_ui_lists_runs_and_charts_eval_return(local_smoke, tmp_path):
             stop(proc)
 
 
+def _run_page(page, name: str) -> None:
+    """A run's page opened from the runs table (a link without ``?workflowType``): the
+    model-training view, its metrics tab with the eval section first (realctl/ui_app.py)."""
+    page.get_by_text(name, exact=True).first.click()
+    page.wait_for_url(re.compile(r".*/runs/[0-9a-f]{32}.*"))
+    page.get_by_text("Model metrics", exact=True).first.click()
+    headers = page.get_by_test_id("experiment-view-compare-runs-section-header")
+    headers.first.wait_for()
+    sections = [t.split()[0] for t in headers.all_inner_texts() if t.strip()]
+    assert sections[0] == "eval", sections  # MLflow's own order: adversary first
+    for genai in ("Evaluation runs", "Evaluations", "Judges", "Prompts"):
+        assert page.get_by_text(genai, exact=True).count() == 0, genai
+    page.screenshot(path=str(ARTIFACTS / "ui-run.png"))
+
+
 def _browse(sync_playwright, runs_url: str, curves_url: str) -> None:
     """The printed runs URL opens MLflow's model-training view with eps, seed and variant as
     columns (no clicks: realctl's shared view); the curves URL groups the runs by instance in
@@ -341,7 +372,7 @@ def _browse(sync_playwright, runs_url: str, curves_url: str) -> None:
             if assistant.count():  # the MLflow Assistant panel: a per-browser setting
                 assistant.first.click()
             headers = {t.strip() for t in page.locator("[role=columnheader]").all_inner_texts()}
-            assert {"eps", "seed", "variant"} <= headers, headers
+            assert {"eval/return", "eps", "seed", "variant"} <= headers, headers
             # ag-grid splits a row into pinned and scrolling parts sharing a row-index.
             for name, eps, seed, variant in [
                 ("frozenlake-real-eps0.3-s1", "0.3", "1", "real"),
@@ -350,9 +381,13 @@ def _browse(sync_playwright, runs_url: str, curves_url: str) -> None:
                 row = page.get_by_role("row").filter(has_text=name).first
                 index = row.get_attribute("row-index")
                 cells = page.locator(f"[role=row][row-index='{index}'] [role=gridcell]")
-                texts = [t.strip() for t in cells.all_inner_texts()]
-                assert texts[-3:] == [eps, seed, variant], (name, texts)
+                texts = {c.get_attribute("col-id"): c.inner_text().strip() for c in cells.all()}
+                got = [texts.get(f"params.`{k}`") for k in ("eps", "seed", "variant")]
+                assert got == [eps, seed, variant], (name, texts)
+                float(texts["metrics.`eval/return`"])  # the final return has its column
             page.screenshot(path=str(ARTIFACTS / "ui-runs.png"))
+            _run_page(page, "frozenlake-real-eps0.3-s1")
+            page.goto(runs_url)
             # The chart view: one group per instance (variant, eps), each drawn as its mean.
             page.goto(curves_url)
             page.get_by_text(re.compile(r"^Group: variant: real, eps: 0\.3")).first.wait_for()

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from pathlib import Path
 
@@ -275,10 +276,18 @@ def test_an_added_field_off_its_neutral_value_changes_the_hash(monkeypatch):
     # Pretend `delta` were an added field. Off its neutral value it is hashed (as it always was);
     # at its neutral value it drops out of the hash.
     added = dict(grid_mod.ADDED_FIELDS["frozenlake"])  # the real added fields stay neutral
+
+    # (ADDED_FIELDS is a constant: keys are cached per config and per cell, so each pretence
+    # starts from a fresh cell and an empty cache.)
+    def key() -> str:
+        grid_mod._hashed_config.cache_clear()
+        return dataclasses.replace(cell).key
+
     monkeypatch.setitem(grid_mod.ADDED_FIELDS, "frozenlake", {**added, "delta": 1.0})
-    assert cell.key == PINNED_KEYS[("frozenlake", cell.name)]
+    assert key() == PINNED_KEYS[("frozenlake", cell.name)]
     monkeypatch.setitem(grid_mod.ADDED_FIELDS, "frozenlake", {**added, "delta": 0.5})
-    assert cell.key != PINNED_KEYS[("frozenlake", cell.name)]
+    assert key() != PINNED_KEYS[("frozenlake", cell.name)]
+    grid_mod._hashed_config.cache_clear()
 
 
 @pytest.mark.parametrize(

@@ -46,7 +46,12 @@ def test_ui_urls_tag_experiments_as_model_training_with_realctl_views(tmp_path_f
     tags = exp.tags
     assert tags["mlflow.experimentKind"] == "custom_model_development"
     table = json.loads(tags["mlflow.sharedViewState.realctl-runs"])
-    assert table["selectedColumns"] == ["params.`variant`", "params.`eps`", "params.`seed`"]
+    assert table["selectedColumns"] == [
+        "metrics.`eval/return`",  # the final return: the run's latest value
+        "params.`variant`",
+        "params.`eps`",
+        "params.`seed`",
+    ]
     curves = json.loads(tags["mlflow.sharedViewState.realctl-curves"])
     keys = [k["groupByData"] for k in curves["groupBy"]["groupByKeys"]]
     assert keys == ["variant", "eps"] and curves["useGroupedValuesInCharts"] is True
