@@ -440,19 +440,56 @@ def default_config_path(config: Path | None) -> Path:
     return local if local.is_file() else packaged_config()
 
 
-def load(config: Path | None = None) -> Experiments:
-    """Parse and validate experiments.toml (see `default_config_path`)."""
-    path = default_config_path(config)
+STUDIES = "studies"
+
+
+def study_files(config_path: Path) -> list[Path]:
+    """The study files merged into a config: ``studies/*.toml`` beside it, by name."""
+    return sorted((config_path.parent / STUDIES).glob("*.toml"))
+
+
+def _read_toml(path: Path) -> dict[str, Any]:
     source = str(path)
     try:
         text = path.read_text()
     except OSError as err:
         raise GridError(source, "", f"cannot read: {err.strerror or err}") from None
     try:
-        raw = tomllib.loads(text)
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
         raise GridError(source, "", f"TOML syntax error: {err}") from None
-    return parse(raw, source)
+
+
+def load(config: Path | None = None) -> Experiments:
+    """Parse and validate experiments.toml (see `default_config_path`) with the study files
+    beside it (`study_files`): the profiles of studies (PPO tests, precision, adversary kinds,
+    member diversity), which run by name like the config's own. A study holds profiles only; a
+    profile defined twice is an error naming both files, and an error in a study's profile
+    names the study's file."""
+    path = default_config_path(config)
+    source = str(path)
+    raw = _read_toml(path)
+    origin: dict[str, str] = {}
+    for study in study_files(path):
+        extra = _read_toml(study)
+        _check_keys(extra, ("profiles",), "", str(study), what="table")
+        mine = _table(extra.get("profiles", {}), "profiles", str(study))
+        profiles = raw.setdefault("profiles", {})
+        if not isinstance(profiles, dict):
+            break  # parse names the bad [profiles] of the config itself
+        for name, table in mine.items():
+            if name in profiles:
+                other = origin.get(name, source)
+                raise GridError(str(study), f"profiles.{name}", f"is also defined in {other}")
+            profiles[name] = table
+            origin[name] = str(study)
+    try:
+        return parse(raw, source)
+    except GridError as err:
+        name = err.where.split(".")[1] if err.where.startswith("profiles.") else ""
+        if name in origin:
+            raise GridError(origin[name], err.where, err.problem) from None
+        raise
 
 
 def parse(raw: dict[str, Any], source: str = "experiments.toml") -> Experiments:

@@ -7,7 +7,12 @@ import re
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-DOCS = [ROOT / "README.md", ROOT / "experiments.toml", *sorted((ROOT / "docs").glob("*.md"))]
+DOCS = [
+    ROOT / "README.md",
+    ROOT / "experiments.toml",
+    *sorted((ROOT / "studies").glob("*.toml")),
+    *sorted((ROOT / "docs").glob("*.md")),
+]
 HISTORY = re.compile(
     r"\bissues? #?\d+|\(#\d+\)|\bthis work period\b|\bthis round\b"
     r"|\bsessions? \d+|\bthis session\b",

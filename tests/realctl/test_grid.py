@@ -4,18 +4,74 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import tomllib
 from pathlib import Path
 
 import pytest
 
 from real.config import FrozenLakeConfig
-from realctl.grid import GridError, load, packaged_config, parse_seeds
+from realctl.grid import GridError, load, packaged_config, parse_seeds, study_files
 
 ROOT = Path(__file__).resolve().parents[2]
 
 
 def test_shipped_config_is_the_top_level_file():
     assert packaged_config().read_text() == (ROOT / "experiments.toml").read_text()
+    shipped = study_files(packaged_config())
+    assert [p.name for p in shipped] == [p.name for p in study_files(ROOT / "experiments.toml")]
+    assert all(p.read_text() == (ROOT / "studies" / p.name).read_text() for p in shipped)
+
+
+def test_users_profiles_in_the_config_studies_beside_it_run_by_name():
+    raw = tomllib.loads((ROOT / "experiments.toml").read_text())
+    assert set(raw["profiles"]) == {"paper", "quick", "smoke", "authors", "quick_authors"}
+    exps = load(ROOT / "experiments.toml")
+    for name in ("paper_v1", "tune_c3", "paper_bf16", "paper_scorer", "quick_gaussian"):
+        assert name in exps.profiles and exps.cells("frozenlake", name)
+    # A study extends the config's profiles: paper_bf16 is the paper profile at bf16.
+    bf16 = exps.grid("pendulum", "paper_bf16").params
+    assert bf16["precision"] == "bf16" and bf16["ppo_lr"] == exps.grid("pendulum").params["ppo_lr"]
+
+
+def _with_study(tmp_path: Path, study: str, config: str = "") -> Path:
+    tmp_path.mkdir(parents=True, exist_ok=True)
+    cfg = tmp_path / "experiments.toml"
+    cfg.write_text((ROOT / "experiments.toml").read_text() + config)
+    (tmp_path / "studies").mkdir()
+    (tmp_path / "studies" / "mine.toml").write_text(study)
+    return cfg
+
+
+def test_a_config_elsewhere_merges_only_its_own_studies(tmp_path):
+    cfg = tmp_path / "experiments.toml"
+    cfg.write_text((ROOT / "experiments.toml").read_text())
+    assert "paper_v1" not in load(cfg).profiles  # no studies/ beside it
+    exps = load(_with_study(tmp_path / "b", '[profiles.mine]\nextends = "quick"\n'))
+    assert exps.cells("frozenlake", "mine") and "paper_v1" not in exps.profiles
+
+
+@pytest.mark.parametrize(
+    ("study", "config", "where", "words"),
+    [
+        ('[profiles.quick]\ndescription = "again"\n', "", "profiles.quick", "also defined in"),
+        ("[grids.x]\nenv = 'frozenlake'\n", "", "grids", "unknown table 'grids'"),
+        (
+            "[profiles.mine.frozenlake]\nparams = { delta = -1.0 }\n",
+            "",
+            "profiles.mine.frozenlake.params.delta",
+            "",
+        ),
+        ("[profiles.mine]\nextends = 'nope'\n", "", "profiles.mine.extends", "unknown profile"),
+    ],
+)
+def test_a_bad_study_is_one_error_naming_its_file_and_key(tmp_path, study, config, where, words):
+    cfg = _with_study(tmp_path, study, config)
+    with pytest.raises(GridError) as err:
+        load(cfg)
+    assert err.value.source == str(tmp_path / "studies" / "mine.toml")
+    assert err.value.where == where and words in err.value.problem
+    if "also defined" in words:
+        assert str(cfg) in err.value.problem  # both files named
 
 
 def test_paper_frozenlake_grid_is_the_thesis_grid():
