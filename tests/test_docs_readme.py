@@ -1,20 +1,24 @@
-"""The README's options table and the Typer app agree, both ways.
+"""The README is a manual that holds what it promises, and docs/CLI.md's options table and the
+Typer app agree, both ways.
 
-Every (command, option) pair the CLI has must be a row of the table under ``### Options``, and
-every pair the table names must exist: an option added to a command without a line in the
-README, or a README line for an option that was renamed or removed, fails here.
+Every (command, option) pair the CLI has must be a row of the table under docs/CLI.md's
+``## Options``, and every pair the table names must exist: an option added to a command without
+a line in the table, or a line for an option that was renamed or removed, fails here.
 """
 
 from __future__ import annotations
 
 import re
+import tomllib
 from pathlib import Path
 
 import typer
 
 from realctl.cli.main import app
 
-README = Path(__file__).resolve().parent.parent / "README.md"
+ROOT = Path(__file__).resolve().parent.parent
+README = ROOT / "README.md"
+CLI_DOC = ROOT / "docs" / "CLI.md"
 TICKED = re.compile(r"`([^`]+)`")
 
 
@@ -36,9 +40,10 @@ def cli_pairs() -> set[tuple[str, str]]:
     return out
 
 
-def readme_pairs() -> set[tuple[str, str]]:
-    text = README.read_text()
-    section = text.split("### Options", 1)[1].split("\n#", 1)[0]
+def table_pairs() -> set[tuple[str, str]]:
+    parts = re.split(r"^## Options$", CLI_DOC.read_text(), flags=re.M)
+    assert len(parts) == 2, "docs/CLI.md needs one '## Options' section"
+    section = parts[1].split("\n#", 1)[0]
     out: set[tuple[str, str]] = set()
     for line in section.splitlines():
         cells = [c.strip() for c in line.strip().strip("|").split("|")]
@@ -51,13 +56,29 @@ def readme_pairs() -> set[tuple[str, str]]:
     return out
 
 
-def test_readme_options_table_matches_the_cli():
-    cli, doc = cli_pairs(), readme_pairs()
+def test_options_table_matches_the_cli():
+    cli, doc = cli_pairs(), table_pairs()
     assert len(cli) > 50  # the walk found the commands
     missing = sorted(cli - doc)
     unknown = sorted(doc - cli)
-    assert not missing, f"options the README's table lacks: {missing}"
-    assert not unknown, f"README rows for options the CLI does not have: {unknown}"
+    assert not missing, f"options docs/CLI.md's table lacks: {missing}"
+    assert not unknown, f"docs/CLI.md rows for options the CLI does not have: {unknown}"
+    assert "(docs/CLI.md)" in README.read_text()  # the README sends its reader to the table
+
+
+def test_readme_stays_a_short_manual():
+    """A newcomer reads it in ten minutes: dated results and costs go to docs/RESULTS.md, the
+    reference to docs/CLI.md, and a tuning profile (the PPO test's candidates) is no profile
+    a user runs, so the README names none."""
+    text = README.read_text()
+    assert len(text.splitlines()) < 300
+    assert "(docs/RESULTS.md)" in text
+    profiles = tomllib.loads((ROOT / "studies" / "ppo.toml").read_text())["profiles"]
+    tuning = [name for name in profiles if name.startswith("tune")]
+    assert tuning  # the check below is not vacuous
+    named = sorted({n for n in tuning if re.search(rf"\b{n}\b", text)})
+    assert not named, f"the README names tuning profiles: {named}"
+    assert not re.search(r"\btune\w*_", text)
 
 
 def test_readme_states_the_default_profile_rule():
