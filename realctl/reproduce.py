@@ -33,6 +33,7 @@ from realctl.report import robustness as robust_md
 from realctl.report import summary as summary_mod
 from realctl.report.output import save_figure
 from realctl.report.plots import curve_label
+from realctl.report.registry import FIGURES
 from realctl.report.snapshot import build_fig3
 from realctl.report.tables import (
     EXTENSION_GRIDS,
@@ -323,7 +324,7 @@ def report_all(
 
         report_version = code_version()
     settings = settings or claims_mod.Settings()
-    reads = {m for spec in figures.CURVE_FIGURES.values() for m in spec.metrics}
+    reads = {m for spec in FIGURES.values() for m in spec.metrics}
     chosen = tuple(grids) if grids is not None else None
     curve_grids = [g for g in REPORT_GRIDS if chosen is None or g in chosen]
     data, missing = gather(
@@ -353,7 +354,7 @@ def report_all(
     )
     entries: list[markdown.FigureEntry] = []
 
-    for name, spec in figures.CURVE_FIGURES.items():
+    for name, spec in FIGURES.items():
         gd = data.get(spec.grid)
         if chosen is not None and spec.grid not in chosen:
             continue
@@ -362,7 +363,7 @@ def report_all(
                 res.notes.append(f"{name}: skipped (no runs of {spec.grid}/{profile})")
             continue
         try:
-            fig = spec.build(  # type: ignore[operator]
+            fig = spec.builder()(
                 gd.frame,
                 band=band,
                 expected_seeds=expected_seeds(config, spec.grid, profile, gd.records),

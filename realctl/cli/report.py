@@ -39,6 +39,8 @@ from realctl.cli.common import (
     resolve_tracking_uri,
     unknown_profile,
 )
+from realctl.report import registry as figure_registry
+from realctl.report.registry import FigureSpec
 
 # Imports inside the commands are local for start-up time (realctl/cli/__init__.py).
 
@@ -103,7 +105,7 @@ def _echo_written(written: Written) -> None:
 def _curve_command(
     name: str,
     build: str,
-    metric: str,
+    metric: object,
     *,
     grid: str,
     profile: str | None,
@@ -113,8 +115,8 @@ def _curve_command(
     tracking_uri: str | None,
     config: Path | None,
 ) -> None:
-    """One curve figure: `build` and `metric` name the function and the metric constant of
-    `realctl.report.figures` (imported here, when the command runs)."""
+    """One curve figure: `build` names its drawing function in `realctl.report.figures`, and
+    `metric` what it reads (imported here, when the command runs)."""
     from realctl.report import figures
     from realctl.report.curve_figure import write_curve_figure
 
@@ -124,7 +126,7 @@ def _curve_command(
         written = write_curve_figure(
             name,
             getattr(figures, build),
-            getattr(figures, metric),
+            metric,  # type: ignore[arg-type]
             tracking_uri=uri,
             grid=grid,
             profile=profile,
@@ -138,104 +140,39 @@ def _curve_command(
     _echo_written(written)
 
 
-@app.command("fig2")
-def fig2(
-    grid: GridOpt = "frozenlake",
-    profile: ProfileOpt = None,
-    band: BandOpt = Band.std,
-    out: OutOpt = None,
-    fmt: FormatOpt = Format.png,
-    tracking_uri: TrackingOpt = None,
-    config: ConfigOpt = None,
-) -> None:
-    """FrozenLake success rate vs samples: (a) REAL eps 0/0.3/0.6/0.9, (b) eps=0.3 vs baseline."""
-    _curve_command(
-        "fig2",
-        "fig2",
-        "RETURN",
-        grid=grid,
-        profile=profile,
-        band=band,
-        out=out,
-        fmt=fmt,
-        tracking_uri=tracking_uri,
-        config=config,
-    )
+def _add_figure_command(spec: FigureSpec) -> None:
+    """`realctl report <spec.name>`, drawing the registry's figure alone (its default grid the
+    figure's own)."""
+
+    def command(
+        grid: GridOpt = spec.grid,
+        profile: ProfileOpt = None,
+        band: BandOpt = Band.std,
+        out: OutOpt = None,
+        fmt: FormatOpt = Format.png,
+        tracking_uri: TrackingOpt = None,
+        config: ConfigOpt = None,
+    ) -> None:
+        _curve_command(
+            spec.name,
+            spec.build.split(":")[1],
+            spec.metrics if spec.reads else spec.metric,
+            grid=grid,
+            profile=profile,
+            band=band,
+            out=out,
+            fmt=fmt,
+            tracking_uri=tracking_uri,
+            config=config,
+        )
+
+    command.__doc__ = spec.command
+    command.__name__ = spec.name
+    app.command(spec.name)(command)
 
 
-@app.command("cosine")
-def cosine(
-    grid: GridOpt = "frozenlake",
-    profile: ProfileOpt = None,
-    band: BandOpt = Band.std,
-    out: OutOpt = None,
-    fmt: FormatOpt = Format.png,
-    tracking_uri: TrackingOpt = None,
-    config: ConfigOpt = None,
-) -> None:
-    """FrozenLake: the models' cosine similarity to the true dynamics vs samples, every instance."""
-    _curve_command(
-        "cosine",
-        "cosine",
-        "COSINE",
-        grid=grid,
-        profile=profile,
-        band=band,
-        out=out,
-        fmt=fmt,
-        tracking_uri=tracking_uri,
-        config=config,
-    )
-
-
-@app.command("fig4")
-def fig4(
-    grid: GridOpt = "cartpole",
-    profile: ProfileOpt = None,
-    band: BandOpt = Band.std,
-    out: OutOpt = None,
-    fmt: FormatOpt = Format.png,
-    tracking_uri: TrackingOpt = None,
-    config: ConfigOpt = None,
-) -> None:
-    """CartPole return vs iteration: (a) REAL eps 0/0.3/0.6/0.9, (b) eps=0 vs baseline."""
-    _curve_command(
-        "fig4",
-        "fig4",
-        "RETURN",
-        grid=grid,
-        profile=profile,
-        band=band,
-        out=out,
-        fmt=fmt,
-        tracking_uri=tracking_uri,
-        config=config,
-    )
-
-
-@app.command("fig5")
-def fig5(
-    grid: GridOpt = "pendulum",
-    profile: ProfileOpt = None,
-    band: BandOpt = Band.std,
-    out: OutOpt = None,
-    fmt: FormatOpt = Format.png,
-    tracking_uri: TrackingOpt = None,
-    config: ConfigOpt = None,
-) -> None:
-    """Pendulum return vs iteration: (a) REAL eps 0/0.3/0.6/0.9, (b) eps=0 vs baseline."""
-    _curve_command(
-        "fig5",
-        "fig5",
-        "RETURN",
-        grid=grid,
-        profile=profile,
-        band=band,
-        out=out,
-        fmt=fmt,
-        tracking_uri=tracking_uri,
-        config=config,
-    )
+for _spec in figure_registry.commands().values():
+    _add_figure_command(_spec)
 
 
 @app.command("adversary")
@@ -255,10 +192,12 @@ def adversary(
     Writes adversary_<grid>.<format>/.csv/.provenance.json; needs runs that logged
     model/disagreement and adversary/picks_worst (real/diagnostics.py).
     """
+    from realctl.report.figures import ADVERSARY_METRICS
+
     _curve_command(
         f"adversary_{grid}",
         "adversary",
-        "ADVERSARY_METRICS",
+        ADVERSARY_METRICS,
         grid=grid,
         profile=profile,
         band=band,

@@ -43,13 +43,11 @@ from realctl.report.plots import (
     plot_transition_probs,
     style_ax,
 )
+from realctl.report.registry import COSINE, FIGURES, RETURN, SAMPLES  # noqa: F401 (re-exported)
 from realctl.schema import SIGNAL_SHARE  # continuous REAL runs from 2026-12-18 on
 
 PAPER_EPS = (0.0, 0.3, 0.6, 0.9)
 BASELINE: Curve = ("mean", None)
-RETURN = "eval/return"
-SAMPLES = "env/samples"  # real env samples after each iteration (the continuous loop logs it)
-COSINE = "model/cosine"
 DISAGREEMENT = "model/disagreement"
 PICKS_WORST = "adversary/picks_worst"
 PICKS_WORST_RANDOM = "adversary/picks_worst_random"
@@ -122,15 +120,8 @@ BOUNDS: dict[tuple[str, str], Bounds] = {
 
 
 # The env whose runs each figure draws (a figure refuses a grid of another env).
-FIGURE_ENV = {
-    "fig2": "frozenlake",
-    "fig3": "frozenlake",
-    "cosine": "frozenlake",
-    "fig4": "cartpole",
-    "fig5": "pendulum",
-    "inverted_pendulum": "inverted_pendulum",
-    "inverted_double_pendulum": "inverted_double_pendulum",
-}
+# The env each figure draws: the curve figures' from their registry entries, and fig3's.
+FIGURE_ENV = {**{name: spec.env for name, spec in FIGURES.items()}, "fig3": "frozenlake"}
 
 
 class WrongEnvError(ReportError):
@@ -717,65 +708,6 @@ def adversary_summary_markdown(data: pd.DataFrame) -> str:
     return "\n".join(lines)
 
 
-class CurveFigure(NamedTuple):
-    """A curve figure: its default grid, the metric it draws, its builder, its caption, and
-    the metrics it reads besides ``metric`` (`SAMPLES` for an x axis of real samples)."""
-
-    grid: str
-    metric: str
-    build: object  # Callable[..., FigureResult]; `object` keeps the NamedTuple simple
-    caption: str
-    reads: tuple[str, ...] = ()
-
-    @property
-    def metrics(self) -> tuple[str, ...]:
-        return (self.metric, *self.reads)
-
-
-# The curve figures `realctl report all` draws, in the report's order (fig3 is a snapshot).
-CURVE_FIGURES: dict[str, CurveFigure] = {
-    "fig2": CurveFigure(
-        "frozenlake",
-        RETURN,
-        fig2,
-        "FrozenLake success rate vs real env samples: (a) REAL ε∈{0,0.3,0.6,0.9}; "
-        "(b) ε=0.3 vs the model-based baseline.",
-    ),
-    "cosine": CurveFigure(
-        "frozenlake",
-        COSINE,
-        cosine,
-        "FrozenLake: average cosine similarity of the models to the true dynamics vs samples, "
-        "every instance and the baseline (thesis Fig. 2.14).",
-    ),
-    "fig4": CurveFigure(
-        "cartpole",
-        RETURN,
-        fig4,
-        "CartPole average return vs iteration: (a) REAL ε∈{0,0.3,0.6,0.9}; (b) ε=0 vs baseline.",
-    ),
-    "fig5": CurveFigure(
-        "pendulum",
-        RETURN,
-        fig5,
-        "Pendulum average return vs iteration: (a) REAL ε∈{0,0.3,0.6,0.9}; (b) ε=0 vs baseline.",
-    ),
-    # Beyond the thesis: gymnasium's MuJoCo tasks on the same loop (docs/REPRODUCTION.md).
-    **{
-        env: CurveFigure(
-            env,
-            RETURN,
-            build,
-            f"{ENV_TITLES[env]}-v5 (MuJoCo) average return vs real env samples: (a) REAL "
-            "ε∈{0,0.3,0.6,0.9}; (b) ε=0 vs baseline. Not in the thesis.",
-            (SAMPLES,),
-        )
-        for env, build in (
-            ("inverted_pendulum", inverted_pendulum),
-            ("inverted_double_pendulum", inverted_double_pendulum),
-        )
-    },
-}
 FIG3_CAPTION = (
     "FrozenLake snapshot: each member's and the true p(s'|s=7, a=Down), and the adversary's "
     "Q-values at (7, Down) per member."

@@ -7,6 +7,7 @@ import shutil
 import numpy as np
 import pandas as pd
 import pytest
+import typer
 from matplotlib.figure import Figure
 from mlflow import MlflowClient
 from typer.testing import CliRunner
@@ -14,7 +15,7 @@ from typer.testing import CliRunner
 from realctl import schema
 from realctl.cli.main import app
 from realctl.report import collect as col
-from realctl.report import figures, plots, provenance
+from realctl.report import figures, plots, provenance, registry
 from tests.realctl import fake_store
 
 runner = CliRunner()
@@ -568,7 +569,7 @@ def test_a_mujoco_task_is_drawn_against_real_samples_with_clipped_bands(env):
         values = {0: [100.0, 9360.0], 1: [9300.0, 9360.0]}
     df = _tidy(env, figures.RETURN, values, steps=(1, 2))
     df = _with_samples(df, {"real0": 1000, "real1": 1000, "mean0": 500, "mean1": 500})
-    res = figures.CURVE_FIGURES[env].build(df, eps_values=(0.0,), compare_eps=0.0)
+    res = registry.FIGURES[env].builder()(df, eps_values=(0.0,), compare_eps=0.0)
     real = res.data[(res.data["panel"] == "b") & (res.data["variant"] == "real")]
     base = res.data[(res.data["panel"] == "b") & (res.data["variant"] == "mean")]
     assert real["step"].tolist() == [1000, 2000] and base["step"].tolist() == [500, 1000]
@@ -576,7 +577,7 @@ def test_a_mujoco_task_is_drawn_against_real_samples_with_clipped_bands(env):
     np.testing.assert_allclose(real["mean"], want)
     high = figures.BOUNDS[(env, figures.RETURN)][1]
     assert (res.data["hi"] <= high).all() and res.data["hi"].max() == high
-    assert figures.CURVE_FIGURES[env].metrics == (figures.RETURN, figures.SAMPLES)
+    assert registry.FIGURES[env].metrics == (figures.RETURN, figures.SAMPLES)
 
 
 def test_a_mujoco_figure_refuses_other_runs_and_needs_samples():
@@ -605,3 +606,19 @@ def test_a_mistyped_profile_is_named_unknown_on_every_report_command(store, tmp_
     assert res.exit_code == 2, res.output
     assert "unknown profile 'quik' (did you mean 'quick'?)" in res.output, res.output
     assert len(res.output.strip().splitlines()) == 1 and not out.exists()
+
+
+def test_every_registered_figure_resolves_and_its_command_draws_it():
+    from realctl.cli.report import app as report_app
+
+    commands = {c.name: c for c in typer.main.get_group(report_app).commands.values()}
+    for name, spec in registry.FIGURES.items():
+        assert callable(spec.builder()), name
+        assert spec.metrics[0] == spec.metric and figures.FIGURE_ENV[name] == spec.env
+        if spec.command:
+            grid = next(p for p in commands[name].params if p.name == "grid")
+            assert grid.default == spec.grid, name
+            assert commands[name].help.split()[0] == spec.command.split()[0]
+        else:
+            assert name not in commands  # drawn by `report all` only
+    assert set(registry.commands()) == {"fig2", "cosine", "fig4", "fig5"}
