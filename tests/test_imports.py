@@ -166,14 +166,20 @@ def test_the_cycle_finder_sees_a_cycle_hidden_in_a_function(tmp_path):
 
 
 def test_the_report_layer_does_not_import_the_plain_functions_or_the_cli():
-    """`realctl/report/` sits below `api`, `reproduce` and `robustness` (which call it) and the
-    CLI: a report module importing them puts the layers in a circle again."""
-    above = ("realctl.api", "realctl.reproduce", "realctl.robustness", "realctl.cli")
+    """`realctl/report/` sits below `api`, `reproduce`, `report_all` and `robustness` (which call
+    it) and the CLI: a report module importing them puts the layers in a circle again."""
+    above = (
+        "realctl.api",
+        "realctl.reproduce",
+        "realctl.report_all",
+        "realctl.robustness",
+        "realctl.cli",
+    )
     graph = import_graph(ROOT)
     bad = [
         f"{mod} imports {t} (line {line})"
         for mod, edges in graph.items()
-        if mod.startswith("realctl.report")
+        if mod == "realctl.report" or mod.startswith("realctl.report.")
         for t, line in edges.items()
         if t.startswith(above)
     ]

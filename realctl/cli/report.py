@@ -6,7 +6,7 @@ function, print what it wrote and map errors to exit 2 (one line). The plain fun
 numbers) and ``<out>/<name>.provenance.json`` (run ids, code versions, profile); a curve whose
 runs differ in a param other than the seed is refused. They live under `realctl.report`:
 `curve_figure` (fig2, cosine, fig4, fig5, adversary), `snapshot` (fig3), `ablation`, `tables`
-(summary, claims), `compare`; `report all` is `realctl.reproduce.report_all`.
+(summary, claims), `compare`; `report all` is `realctl.report_all.report_all`.
 """
 
 from __future__ import annotations
@@ -321,7 +321,7 @@ def ablation(
 
 def _settings(resamples, rng_seed, early_fraction, margin, min_seeds=None):
     from realctl.report.claims import Settings
-    from realctl.reproduce import replace_settings
+    from realctl.report_all import replace_settings
 
     for name, value, ok in (
         ("--resamples", resamples, resamples is None or resamples >= 100),
@@ -575,7 +575,7 @@ def all_(
 ) -> None:
     """Every figure (PNG + PDF + CSV) for the grids in the store, summary, claims, REPORT.md."""
     from realctl.grid import GridError
-    from realctl.reproduce import report_all
+    from realctl.report_all import report_all
 
     try:
         names = report_grid_names(grids, config)

@@ -53,7 +53,7 @@ def reproduce(
     resumes. Exit 1 if some cells failed (the report is still written).
     """
     from realctl.report.collect import ReportError
-    from realctl.reproduce import THESIS_GRIDS
+    from realctl.report.tables import THESIS_GRIDS
     from realctl.reproduce import reproduce as run_all
     from realctl.store import StoreError
 

@@ -14,8 +14,9 @@
   REPORT.md.
 
 The layers import downwards only (tests/test_imports.py): `realctl.cli` -> the plain functions
-(`realctl.api`, `realctl.reproduce`, `realctl.robustness`) -> `realctl.report` -> `realctl.store`,
-`realctl.schema`, `realctl.version`; nothing here imports the plain functions or the CLI.
+(`realctl.api`, `realctl.reproduce`, `realctl.report_all`, `realctl.robustness`) ->
+`realctl.report` -> `realctl.store`, `realctl.schema`, `realctl.version`; nothing here imports
+the plain functions or the CLI.
 
 The CLI only parses options and prints. Names are not re-exported here: the function
 ``collect`` would shadow the module ``realctl.report.collect``.

@@ -15,7 +15,7 @@ Layout (`render`):
 7. ``## Settings``: per grid the runs found (seeds, instances, code versions) and every param the
    grid's runs share, i.e. the settings actually used (read from the runs, not the config file).
 
-Pure: returns a string; `realctl.reproduce.report_all` writes it.
+Pure: returns a string; `realctl.report_all.report_all` writes it.
 """
 
 from __future__ import annotations
@@ -105,7 +105,7 @@ def render(
     L.append("")
     L.append("*How the claims are tested:* " + claims_settings.describe())
     L.append("")
-    if beside:  # `realctl.reproduce._beside_section`s: other profiles' claims, then compared
+    if beside:  # `report_all._beside_section`s: other profiles' claims, then compared
         L.append(beside)
         L.append("")
 

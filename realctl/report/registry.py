@@ -1,10 +1,10 @@
 """The curve figures realctl draws, each declared once: what it draws, from which grid and env,
 and the `realctl report` command that draws it alone.
 
-`realctl report <name>` (realctl/cli/report.py) and `realctl report all`
-(realctl/reproduce.py) both loop over `FIGURES`, so a figure drawn alone and in REPORT.md is the
-same function with the same fallbacks. (fig3, a snapshot, and the adversary figure, one per
-grid of any env, have commands and report_all steps of their own: realctl/report/snapshot.py,
+`realctl report <name>` (realctl/cli/report.py) and `realctl report all` (realctl/report_all.py)
+both loop over `FIGURES`, so a figure drawn alone and in REPORT.md is the same function with the
+same fallbacks. (fig3, a snapshot, and the adversary figure, one per grid of any env, have
+commands and report_all steps of their own: realctl/report/snapshot.py,
 `realctl.report.figures.adversary`.) This module is light (no pandas or matplotlib): the CLI
 reads it at start-up to build its commands; `FigureSpec.builder` imports the drawing function
 when a figure is drawn.

@@ -1,0 +1,520 @@
+"""`realctl report all`: every figure the store has runs for (PNG + PDF + CSV + provenance),
+the summary and claims tables (CSV) and REPORT.md, under one folder.
+
+The curve figures come from the figure registry (`realctl.report.registry`), fig3, the
+adversary figures, the ablations, robustness and the aggregate from their own modules; each is
+the same function its own `realctl report` command calls, with the same fallbacks. The CLI
+(`realctl/cli/report.py`) and `realctl reproduce` call `report_all`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+
+from realctl.grid import GridError
+from realctl.report import claims as claims_mod
+from realctl.report import collect as col
+from realctl.report import figures, markdown, provenance
+from realctl.report import robustness as robust_md
+from realctl.report import summary as summary_mod
+from realctl.report.output import save_figure
+from realctl.report.plots import curve_label
+from realctl.report.registry import FIGURES
+from realctl.report.snapshot import build_fig3
+from realctl.report.tables import (
+    EXTENSION_GRIDS,
+    REPORT_GRIDS,
+    THESIS_GRIDS,
+    GridData,
+    gather,
+    write_grids_table,
+)
+
+FIG3_SAMPLES = 900  # thesis Fig. 3: after 900 samples
+FIG3_EPS = 0.0
+
+
+def expected_seeds(config: Path | None, grid: str, profile: str, records: pd.DataFrame) -> list:
+    """The grid's seeds in experiments.toml at this profile, else the seeds of its runs."""
+    from realctl.grid import load
+
+    try:
+        return list(load(config).grid(grid, profile).seeds)
+    except GridError:
+        return sorted(set(records["seed"].astype(int)))
+
+
+def grid_settings(records: pd.DataFrame) -> dict[str, str]:
+    """Params every run of the grid shares (the settings used), minus per-cell ones."""
+    params = list(records["params"])
+    if not params:
+        return {}
+    skip = {"seed", "eps", "variant"}
+    keys = sorted(set.intersection(*(set(p) for p in params)) - skip)
+    return {k: params[0][k] for k in keys if all(p[k] == params[0][k] for p in params)}
+
+
+# ------------------------------------------------------------------------------ report all
+
+
+@dataclass
+class AllOutcome:
+    out: Path
+    written: list[Path] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)  # skipped figures/grids
+    warnings: list[str] = field(default_factory=list)
+    claims: list[claims_mod.Result] = field(default_factory=list)
+    summary: pd.DataFrame | None = None
+
+
+def report_all(
+    tracking_uri: str,
+    profile: str,
+    out: Path,
+    *,
+    band: str = "std",
+    config: Path | None = None,
+    settings: claims_mod.Settings | None = None,
+    report_version: str | None = None,
+    grids: Sequence[str] | None = None,
+    beside: Sequence[str] = (),
+) -> AllOutcome:
+    """Every figure with runs in the store, summary, claims and REPORT.md under ``out``.
+
+    ``grids``: report only these (curve grids of `REPORT_GRIDS` and ablation grids): their
+    figures, claims and robustness, and no "skipped" notes or claim rows for the others; None
+    reports every grid with runs and lists every thesis claim.
+
+    ``beside``: other profiles (e.g. ``authors``) whose claims REPORT.md states next to this
+    profile's, each grid with runs of both drawn and tested against this one (`report compare`).
+    Raises `provenance.MixedConfigError` if a curve mixes configs, and `collect.NoRunsError` if
+    a ``beside`` profile has no runs, both before writing anything.
+    """
+    if report_version is None:
+        from realctl.api import code_version
+
+        report_version = code_version()
+    settings = settings or claims_mod.Settings()
+    reads = {m for spec in FIGURES.values() for m in spec.metrics}
+    chosen = tuple(grids) if grids is not None else None
+    curve_grids = [g for g in REPORT_GRIDS if chosen is None or g in chosen]
+    data, missing = gather(
+        tracking_uri,
+        profile,
+        curve_grids,
+        metrics=sorted(reads),
+        optional=EXTENSION_GRIDS if chosen is None else (),  # one named: its absence is noted
+    )
+    beside_data = {}
+    for other in beside:
+        if other == profile:
+            raise col.ReportError(f"--beside {other}: that is the report's own profile")
+        found, _ = gather(tracking_uri, other, list(data), metrics=sorted(reads))
+        if not found:
+            which = ", ".join(data) or "any grid"
+            raise col.NoRunsError(f"--beside {other}: no FINISHED runs of {other!r} for {which}")
+        beside_data[other] = found
+    res = AllOutcome(out)
+    for grid, why in missing.items():
+        res.notes.append(f"{grid}: skipped ({why})")
+    for gd in data.values():
+        if gd.version_warning:
+            res.warnings.append(f"{gd.grid}: {gd.version_warning}")
+    prov_kw = dict(
+        profile=profile, band=band, tracking_uri=tracking_uri, report_version=report_version
+    )
+    entries: list[markdown.FigureEntry] = []
+
+    for name, spec in FIGURES.items():
+        gd = data.get(spec.grid)
+        if chosen is not None and spec.grid not in chosen:
+            continue
+        if gd is None:
+            if spec.grid in THESIS_GRIDS:  # an absent extension grid is no gap
+                res.notes.append(f"{name}: skipped (no runs of {spec.grid}/{profile})")
+            continue
+        try:
+            fig = spec.builder()(
+                gd.frame,
+                band=band,
+                expected_seeds=expected_seeds(config, spec.grid, profile, gd.records),
+            )
+        except col.ReportError as exc:
+            res.notes.append(f"{name}: skipped ({exc})")
+            continue
+        drawn = figures.drawn_curves(fig.data)
+        metric_rows = gd.frame[gd.frame["metric"] == spec.metric]
+        by_curve = provenance.curve_runs(metric_rows, drawn)
+        prov = provenance.build(
+            name, grid=spec.grid, records=gd.records, runs_by_curve=by_curve, **prov_kw
+        )
+        res.written += save_figure(fig, out, name, prov)
+        warns = [w for w in (fig.warning, gd.version_warning) if w]
+        res.warnings += [f"{name}: {w}" for w in warns]
+        entries.append(markdown.FigureEntry(name, spec.caption, prov, warns))
+
+    entries += _adversary_figures(tracking_uri, profile, out, data, prov_kw, res, band, config)
+
+    if chosen is None or "frozenlake" in chosen:
+        fig3_entry = _fig3(tracking_uri, profile, out, data.get("frozenlake"), prov_kw, res)
+        if fig3_entry is not None:
+            entries.insert(1, fig3_entry)  # thesis order: fig2, fig3, cosine, fig4, fig5
+
+    entries += _ablations(tracking_uri, profile, out, config, settings, prov_kw, res, chosen)
+
+    robust = _robustness_reports(
+        tracking_uri, profile, out, list(data), config, band, settings, report_version, res
+    )
+
+    frames = {g: d.frame for g, d in data.items()}
+    aggregate_md = _aggregate(frames, data, out, prov_kw, res)
+    res.summary = summary_mod.summarize(frames, band)
+    claims = [c for c in claims_mod.CLAIMS if chosen is None or c.grid in chosen]
+    res.claims = claims_mod.evaluate(frames, settings, claims, missing=missing)
+    out.mkdir(parents=True, exist_ok=True)
+    for name, table in (("summary", res.summary), ("claims", claims_mod.to_frame(res.claims))):
+        res.written += write_grids_table(out / f"{name}.csv", table, name, data, **prov_kw)
+    beside_md = [
+        _beside_section(tracking_uri, profile, other, found, out, config, settings, prov_kw, res)
+        for other, found in beside_data.items()
+    ]
+
+    description = _description(config, profile)
+    grid_entries = [
+        markdown.GridEntry(
+            grid=g,
+            n_runs=len(d.records),
+            seeds=sorted(set(d.records["seed"].astype(int))),
+            curves=[curve_label(*c) for c in d.runs_by_curve],
+            code_versions=d.records["code_version"]
+            .replace("", "<untagged>")
+            .value_counts()
+            .to_dict(),
+            settings=grid_settings(d.records),
+            machines=provenance.machine_counts(d.records, d.records["run_id"]),
+        )
+        for g, d in data.items()
+    ]
+    bundles = pd.concat([d.records["bundle"] for d in data.values()]) if data else pd.Series()
+    text = markdown.render(
+        sources=markdown.sources_line(bundles),
+        profile=profile,
+        profile_description=description,
+        tracking_uri=tracking_uri,
+        report_version=report_version,
+        band=band,
+        grids=grid_entries,
+        figures=entries,
+        notes=res.notes,
+        claims=res.claims,
+        claims_settings=settings,
+        summary=res.summary,
+        robustness=robust_md.markdown_section(robust),
+        aggregate=aggregate_md,
+        beside="\n\n".join(beside_md),
+    )
+    report = out / "REPORT.md"
+    report.write_text(text)
+    res.written.append(report)
+    return res
+
+
+def _description(config: Path | None, profile: str) -> str:
+    """The profile's description from experiments.toml ("" if none or the file is bad)."""
+    try:
+        from realctl.grid import load
+
+        return load(config).descriptions.get(profile, "")
+    except GridError:
+        return ""
+
+
+def _beside_section(
+    tracking_uri: str,
+    profile: str,
+    other: str,
+    data: dict[str, GridData],
+    out: Path,
+    config: Path | None,
+    settings: claims_mod.Settings,
+    prov_kw: dict,
+    res: AllOutcome,
+) -> str:
+    """REPORT.md's section on profile ``other`` beside ``profile``: the claims at ``other``
+    (the same tests, on its runs; written to ``claims_<other>.csv``) and, per grid, ``other``
+    against ``profile`` by `realctl.report.compare` (its figure and table under ``out``)."""
+    from realctl.report import compare as cmp
+
+    frames = {g: d.frame for g, d in data.items()}
+    claims = [r for r in claims_mod.evaluate(frames, settings) if r.grid in data]
+    kw = {**prov_kw, "profile": other}
+    name = f"claims_{other}"
+    res.written += write_grids_table(
+        out / f"{name}.csv", claims_mod.to_frame(claims), name, data, **kw
+    )
+    description = _description(config, other)
+    L = [f"## Beside profile `{other}`", ""]
+    if description:
+        L += [f"*{description}*", ""]
+    L += [
+        f"The claims at `{other}`, tested as above on its FINISHED runs "
+        f"([{name}.csv]({name}.csv)):",
+        "",
+        claims_mod.markdown_table(claims),
+        "",
+    ]
+    for grid, d in data.items():
+        seeds = sorted(set(d.records["seed"].astype(int)))
+        fig = f"compare_{grid}_{other}_vs_{profile}"
+        got = cmp.run_compare(
+            tracking_uri,
+            grid,
+            other,
+            profile,
+            out,
+            band=prov_kw["band"],
+            settings=settings,
+            report_version=prov_kw["report_version"],
+            name=fig,  # the name the links below use
+        )
+        res.written += got.paths
+        res.warnings += [f"{grid}/{other}: {w}" for w in got.warnings]
+        L += [
+            f"### {grid}: `{other}` (A) against `{profile}` (B)",
+            "",
+            f"{len(d.records)} FINISHED runs of `{grid}/{other}`, seeds "
+            f"{markdown.seeds_text(seeds)}; per curve the AUC of A and of B and an equivalence "
+            "test, paired by seed where both have the same seeds (`realctl report compare`).",
+            "",
+            cmp.markdown_table(got.results),
+            "",
+            f"![{fig}]({fig}.png)",
+            "",
+            f"[PDF]({fig}.pdf) · [CSV]({fig}.csv) · [table]({fig}_table.csv) · "
+            f"[provenance]({fig}.provenance.json)",
+            "",
+        ]
+    robust = _robustness_reports(
+        tracking_uri,
+        other,
+        out,
+        list(data),
+        config,
+        prov_kw["band"],
+        settings,
+        prov_kw["report_version"],
+        res,
+        suffix=f"_{other}",
+    )
+    if robust:
+        L += [
+            f"### Robustness at `{other}`",
+            "",
+            f"`realctl robustness` on `{other}`'s runs, read as in the Robustness section below.",
+            "",
+        ]
+        for rep in robust:
+            L += robust_md.grid_markdown(rep, level=4)
+    return "\n".join(L).rstrip()
+
+
+def _aggregate(frames, data, out, prov_kw, res) -> str:
+    """The aggregate over tasks (`realctl.report.aggregate`, as `report aggregate` draws it):
+    written under ``out``; its REPORT.md section, or "" with a note when there is none."""
+    from realctl.report import aggregate as agg
+
+    result = agg.aggregate(frames)
+    if result.figure is None:
+        res.notes.append("aggregate: skipped (" + ("; ".join(result.notes) or "no runs") + ")")
+        return ""
+    res.written += agg.save(result, data, out, **prov_kw)
+    return agg.markdown_section(result)
+
+
+def _robustness_reports(
+    tracking_uri: str,
+    profile: str,
+    out: Path,
+    grids: Sequence[str],
+    config: Path | None,
+    band: str,
+    settings: claims_mod.Settings,
+    report_version: str,
+    res: AllOutcome,
+    suffix: str = "",
+) -> list:
+    """Robustness figures and tables of the grids whose runs hold results on the configured
+    sweep (`realctl robustness`); grids without results are left out silently. ``suffix`` goes
+    after each file's ``robust_<grid>`` (another profile's reports beside this one's)."""
+    from realctl.grid import load
+    from realctl.robustness import write_grid_report
+
+    try:
+        exps = load(config)
+    except GridError:
+        return []
+    reports = []
+    for grid in grids:
+        try:
+            rcfg = exps.robustness(grid, profile)
+        except GridError:  # a grid the file does not know, or an env without a sweep
+            continue
+        rep = write_grid_report(
+            tracking_uri,
+            grid,
+            profile,
+            out,
+            rcfg,
+            band=band,
+            settings=settings,
+            report_version=report_version,
+            stem=f"robust_{grid}{suffix}",
+        )
+        if rep is not None:
+            res.written += rep.written
+            reports.append(rep)
+    return reports
+
+
+ADVERSARY_CAPTION = (
+    "{grid}: (a) how often the adversary's greedy pick (solid) and the members it actually used "
+    "(dotted, eps mixed in) are the member worst for the main player, against a random pick "
+    "(dashed); (b) the members' disagreement; (c) the greedy rate minus the random rate against "
+    "disagreement (r: Pearson's over the runs' points). The table: per instance, the seed mean "
+    "over the first and the last {window} points of the greedy, used and random rates, the "
+    "largest share one member index carried (dominant), and how often a probe point's worst "
+    "member stayed the previous iteration's (persistence; chance = 1/N when every refit redraws "
+    "the ranking). Not in the thesis (real/diagnostics.py)."
+)
+
+
+def _adversary_figures(
+    tracking_uri: str,
+    profile: str,
+    out: Path,
+    data: dict[str, GridData],
+    prov_kw: dict,
+    res: AllOutcome,
+    band: str,
+    config: Path | None,
+) -> list[markdown.FigureEntry]:
+    """adversary_<grid> for every grid whose runs logged the diagnostics; silent otherwise
+    (stores made before the metrics existed)."""
+    entries = []
+    for grid, gd in data.items():
+        df = col.collect(tracking_uri, grid, profile, metrics=list(figures.ADVERSARY_METRICS))
+        if df.empty or not (df["metric"] == figures.DISAGREEMENT).any():
+            continue
+        name = f"adversary_{grid}"
+        fig = figures.adversary(
+            df, band=band, expected_seeds=expected_seeds(config, grid, profile, gd.records)
+        )
+        by_curve = provenance.curve_runs(df, figures.drawn_curves(fig.data))
+        prov = provenance.build(
+            name, grid=grid, records=gd.records, runs_by_curve=by_curve, **prov_kw
+        )
+        res.written += save_figure(fig, out, name, prov)
+        warns = [w for w in (fig.warning,) if w]
+        res.warnings += [f"{name}: {w}" for w in warns]
+        caption = ADVERSARY_CAPTION.format(grid=grid, window=figures.SUMMARY_WINDOW)
+        table = figures.adversary_summary_markdown(fig.data)
+        entries.append(markdown.FigureEntry(name, caption, prov, warns, table))
+    return entries
+
+
+ABLATION_CAPTION = (
+    "Ablation of the swept switches ({grid}): per switch turned alone from the first values "
+    "(on) and back alone from the last (off), (a) the claim's effect inside that combination "
+    "(early AUC, REAL − baseline), (b) the change of the baseline's and (c) of REAL's own early "
+    "AUC against the anchor; bootstrap intervals."
+)
+
+
+def _ablations(
+    tracking_uri: str,
+    profile: str,
+    out: Path,
+    config: Path | None,
+    settings: claims_mod.Settings,
+    prov_kw: dict,
+    res: AllOutcome,
+    chosen: Sequence[str] | None = None,
+) -> list[markdown.FigureEntry]:
+    """`ablation_<grid>` for every grid of experiments.toml with a [sweep] and runs here
+    (among ``chosen`` when given)."""
+    from realctl.grid import load
+    from realctl.report import ablation
+
+    try:
+        exps = load(config)
+    except GridError:
+        return []
+    entries = []
+    for name in exps.grids:
+        if chosen is not None and name not in chosen:
+            continue
+        g = exps.grid(name, profile) if profile in exps.profiles else exps.grids[name]
+        if not g.sweep:
+            continue
+        records = col.run_records(tracking_uri, name, profile)
+        if records.empty:
+            continue
+        df = col.collect(tracking_uri, name, profile, metrics=[figures.RETURN])
+        try:
+            fig = ablation.ablation_figure(df, g.sweep, g.eps, settings, title=f"{name}/{profile}")
+        except col.ReportError as exc:
+            res.notes.append(f"ablation_{name}: skipped ({exc})")
+            continue
+        by_curve, version_warning = provenance.audit(df, records)
+        fname = f"ablation_{name}"
+        prov = provenance.build(
+            fname, grid=name, records=records, runs_by_curve=by_curve, **prov_kw
+        )
+        res.written += save_figure(fig, out, fname, prov)
+        warns = [w for w in (fig.warning, version_warning) if w]
+        res.warnings += [f"{fname}: {w}" for w in warns]
+        entries.append(markdown.FigureEntry(fname, ABLATION_CAPTION.format(grid=name), prov, warns))
+    return entries
+
+
+def _fig3(
+    tracking_uri: str,
+    profile: str,
+    out: Path,
+    gd: GridData | None,
+    prov_kw: dict,
+    res: AllOutcome,
+) -> markdown.FigureEntry | None:
+    """fig3 from REAL eps=0 at the lowest seed with a snapshot; 900 samples or the nearest
+    (`snapshot.build_fig3`, the same path as `realctl report fig3`)."""
+    if gd is None:
+        res.notes.append(f"fig3: skipped (no runs of frozenlake/{profile})")
+        return None
+    try:
+        f3 = build_fig3(
+            tracking_uri,
+            gd.records,
+            grid="frozenlake",
+            eps=FIG3_EPS,
+            seeds=None,
+            samples=FIG3_SAMPLES,
+            prov_kw=prov_kw,
+        )
+    except col.ReportError:
+        res.notes.append(f"fig3: skipped (no REAL ε={FIG3_EPS:g} run with a snapshot artifact)")
+        return None
+    res.written += save_figure(f3.result, out, "fig3", f3.prov)
+    notes = [f3.warning] if f3.warning else []
+    res.warnings += [f"fig3: {n}" for n in notes]
+    return markdown.FigureEntry("fig3", figures.FIG3_CAPTION, f3.prov, notes)
+
+
+def replace_settings(settings: claims_mod.Settings, **changes: Any) -> claims_mod.Settings:
+    """`Settings` with the given fields changed, skipping None (CLI options left out)."""
+    return dataclasses.replace(settings, **{k: v for k, v in changes.items() if v is not None})
