@@ -126,6 +126,7 @@ def termination(env: str, next_obs: torch.Tensor) -> torch.Tensor:
     CartPole: |x| > 2.4 or |theta| > 12 degrees (gymnasium's test). Pendulum: never (its
     episodes end only at the 200-step time limit). MuJoCo tasks: `real.mujoco_envs.termination`.
     """
+    spec(env)  # an unknown env is an error, never a silent Pendulum
     if mj.is_mujoco(env):
         return mj.termination(env, next_obs)
     if env == "cartpole":
@@ -142,6 +143,7 @@ def sample_reset(
     [-pi, pi], theta_dot in [-1, 1], observed as (cos theta, sin theta, theta_dot). MuJoCo
     tasks: `real.mujoco_envs.sample_reset`.
     """
+    spec(env)  # an unknown env is an error, never a silent Pendulum
     if mj.is_mujoco(env):
         return mj.sample_reset(env, n, generator).to(device)
     if env == "cartpole":
@@ -244,6 +246,7 @@ ActFn = Callable[[torch.Tensor], torch.Tensor]
 def nominal_params(env: str) -> dict[str, float]:
     """gymnasium's default physical parameters of an env, by attribute name (CartPole,
     Pendulum) or the MuJoCo tasks' multipliers of their XML values (all 1.0)."""
+    spec(env)  # an unknown env is an error, never a silent Pendulum
     if mj.is_mujoco(env):
         return dict(mj.NOMINAL)
     return dict(CP_NOMINAL if env == "cartpole" else PD_NOMINAL)
@@ -253,6 +256,7 @@ def reset_states(env: str, n: int, rng: np.random.Generator) -> np.ndarray:
     """n start states from the env's reset distribution, float64: CartPole (n, 4) uniform in
     [-0.05, 0.05]; Pendulum (n, 2) = (theta uniform in [-pi, pi], theta_dot in [-1, 1]);
     MuJoCo tasks (n, nq + nv) = (qpos, qvel) (`real.mujoco_envs.reset_states`)."""
+    spec(env)  # an unknown env is an error, never a silent Pendulum
     if mj.is_mujoco(env):
         return mj.reset_states(env, n, rng)
     if env == "cartpole":

@@ -2,6 +2,7 @@
 
 import gymnasium as gym
 import numpy as np
+import pytest
 import torch
 
 from real.adversary import Adversary
@@ -305,3 +306,20 @@ def test_ensemble_step_samples_gaussian_members_with_its_generator() -> None:
         torch.testing.assert_close(nxt, want)
         torch.testing.assert_close(rew, rnet(obs, act))
     assert float((nxt - mean).abs().min()) > 0
+
+
+def test_an_unknown_env_is_an_error_never_a_silent_pendulum():
+    from real import continuous_envs as ce
+
+    gen = torch.Generator().manual_seed(0)
+    calls = [
+        lambda: ce.termination("pendulm", torch.zeros(2, 3)),
+        lambda: ce.sample_reset("pendulm", 2, gen),
+        lambda: ce.nominal_params("pendulm"),
+        lambda: ce.reset_states("pendulm", 2, np.random.default_rng(0)),
+        lambda: ce.evaluate("pendulm", lambda obs: torch.zeros(obs.shape[0], 1), 2, 0),
+    ]
+    for call in calls:
+        with pytest.raises(ValueError, match="unknown continuous env 'pendulm'"):
+            call()
+    assert ce.nominal_params("pendulum")["g"] == 10.0  # the known ones still answer
