@@ -312,12 +312,12 @@ class ContinuousConfig:
     entropy_coef: float = 0.0
     # Not in the thesis: stop an iteration's PPO update early, before the first minibatch step
     # whose approximate KL from the iteration's starting policy exceeds 1.5 x this (SB3's
-    # target_kl). None: every epoch runs (the thesis). See docs/REPRODUCTION.md, "Pendulum at
-    # the paper scale".
+    # target_kl). None: every epoch runs (the thesis). See
+    # docs/studies/pendulum-paper-v1.md.
     ppo_target_kl: float | None = None
     # Not in the thesis: clip each PPO minibatch step's gradient to this global L2 norm over the
     # policy's and the critic's parameters (CleanRL's and SB3's 0.5). None: no clipping (the
-    # thesis). A candidate of the pre-registered test in docs/REPRODUCTION.md.
+    # thesis). A candidate of the pre-registered test in docs/studies/ppo-test.md.
     ppo_max_grad_norm: float | None = None
     # Who picks the member (real/adversary.py): "reinforce" (the thesis's: an MLP over (s, a)
     # giving one logit per member index, trained by REINFORCE), "critic_min" (the member whose

@@ -24,7 +24,7 @@ from real.config import PRECISIONS
 
 Precision = Literal["fp32", "bf16"]
 # Envs whose bf16 fit was shown equivalent to the fp32 fit (a paired TOST of the AUC difference
-# against a margin fixed in advance, docs/REPRODUCTION.md "Precision"): only there may "auto"
+# against a margin fixed in advance, docs/studies/precision.md): only there may "auto"
 # pick bf16. Pendulum's check was not shown equivalent, so it stays fp32 everywhere.
 BF16_EQUIVALENT_ENVS: frozenset[str] = frozenset({"cartpole"})
 # Overrides the hardware answer of `bf16_matmul_supported` ("1" / "0"): for a CPU whose flags

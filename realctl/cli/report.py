@@ -461,7 +461,7 @@ def convergence(
     tracking_uri: TrackingOpt = None,
     config: ConfigOpt = None,
 ) -> None:
-    """Score a grid's runs by the pre-registered convergence test (docs/REPRODUCTION.md).
+    """Score a grid's runs by the pre-registered convergence test (docs/studies/ppo-test.md).
 
     Per run: diverged, best and last window, collapsed, first iteration reaching --reach; then
     the verdict; then per curve (the mean over seeds, as the figures draw it) whether it settled.
@@ -657,7 +657,7 @@ def compare_cmd(
     """Two profiles of one grid: overlaid curves and a paired equivalence test (TOST) per curve.
 
     Profile A is --profile (default: paper); the bf16 precision check is
-    `--profile precision_bf16 --against precision_fp32` (docs/REPRODUCTION.md).
+    `--profile precision_bf16 --against precision_fp32` (docs/studies/precision.md).
     """
     from realctl.report import collect as col
     from realctl.report import compare as cmp

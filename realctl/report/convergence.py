@@ -1,6 +1,6 @@
 """Does a learner converge? Per run: diverged, collapsed, when it first reaches a return.
 
-The pre-registered test of docs/REPRODUCTION.md ("choosing a PPO that converges") scores each
+The pre-registered test of docs/studies/ppo-test.md ("choosing a PPO that converges") scores each
 candidate's runs with this, the same rule for REAL and the baseline (`realctl report
 convergence`). Per run, over its eval/return points in step order:
 - ``diverged``: a point is NaN or infinite (the run stopped there, `realctl.diverged`);

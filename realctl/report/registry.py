@@ -103,8 +103,8 @@ FIGURES: dict[str, FigureSpec] = {
             command="Pendulum return vs iteration: (a) REAL eps 0/0.3/0.6/0.9, "
             "(b) eps=0 vs baseline.",
         ),
-        # Beyond the thesis: gymnasium's MuJoCo tasks on the same loop (docs/REPRODUCTION.md);
-        # `report all` draws them, no command of their own.
+        # Beyond the thesis: gymnasium's MuJoCo tasks on the same loop
+        # (docs/studies/mujoco-tasks.md); `report all` draws them, no command of their own.
         *(
             FigureSpec(
                 env,

@@ -38,7 +38,7 @@ def test_auto_picks_bf16_only_with_native_units_and_shown_equivalence(
 
 
 def test_the_equivalent_envs_are_the_evidences():
-    # docs/REPRODUCTION.md, "Precision": Pendulum not shown at 10 paired seeds under the adopted
+    # docs/studies/precision.md: Pendulum not shown at 10 paired seeds under the adopted
     # PPO (2026-12-24); CartPole's retest under it
     # equivalent (every interval within +-7 of +-25).
     assert precision.BF16_EQUIVALENT_ENVS == EXPECTED_EQUIVALENT

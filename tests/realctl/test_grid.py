@@ -276,7 +276,7 @@ def test_added_fields_at_their_neutral_value_keep_the_cell_hash():
 
 
 # What the paper and quick profiles of PPO_WINNER_GRIDS change against paper_v1 / quick_v1:
-# the winners of the pre-registered PPO test and its amendment 2 (docs/REPRODUCTION.md), and
+# the winners of the pre-registered PPO test and its amendment 2 (docs/studies/ppo-test.md), and
 # each field's value in the v1 profiles (the thesis's: no clip, no early stop, its rate).
 PPO_WINNER = {"ppo_max_grad_norm": 0.5, "ppo_target_kl": 0.02, "ppo_lr": 1e-3}
 PPO_WINNER_GRIDS = ("cartpole", "pendulum")
