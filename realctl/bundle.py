@@ -230,8 +230,6 @@ def _store_run(
     c, exp_id: str, rid: str, rec: dict[str, Any], arts: dict[str, bytes], bundle: str = ""
 ) -> None:
     """Create one run from its record; FINISHED only once every part of it is stored."""
-    from mlflow.entities import Metric, Param
-
     tags = {TAG_IMPORTED_FROM: rid, **rec["tags"]}  # carried on: the run where it first ran
     if bundle:  # the file a reader can get the run from (REPORT.md names it)
         tags[schema.TAG_BUNDLE] = bundle
@@ -241,9 +239,9 @@ def _store_run(
         )
     )
     new = run.info.run_id
-    params = [Param(k, v) for k, v in rec["params"].items()]
+    params = [store.param(k, v) for k, v in rec["params"].items()]
     points = [
-        Metric(key, float(v), int(t), int(s))
+        store.metric(key, float(v), int(t), int(s))
         for key, rows in rec["metrics"].items()
         for s, t, v in rows
     ]

@@ -35,8 +35,6 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
-from mlflow import MlflowClient
-from mlflow.entities import Metric, RunTag
 
 from real.config import RobustnessConfig
 from realctl import schema, store
@@ -120,12 +118,12 @@ def result_metrics(key: str, rcfg: RobustnessConfig, result) -> list[Any]:
     ny = len(rcfg.values(rcfg.grid2d[1])) if rcfg.grid2d else 0
     for p, m in zip(result.points, result.mean, strict=True):
         if p.kind == "1d":
-            out.append(Metric(metric_name(key, p.axis), float(m), now, p.i))
+            out.append(store.metric(metric_name(key, p.axis), float(m), now, p.i))
         elif p.kind == "2d":
             x, y = p.axis.split(":")
-            out.append(Metric(metric_name(key, f"{x}_x_{y}"), float(m), now, p.i * ny + p.j))
+            out.append(store.metric(metric_name(key, f"{x}_x_{y}"), float(m), now, p.i * ny + p.j))
     for name, v in {**{s: result.stats[s] for s in STATS}, **result.extra}.items():
-        out.append(Metric(metric_name(key, name), float(v), now, 0))
+        out.append(store.metric(metric_name(key, name), float(v), now, 0))
     return out
 
 
@@ -148,7 +146,7 @@ def store_result(c, run_id: str, key: str, rcfg: RobustnessConfig, result, extra
         path.write_text(json.dumps(doc, indent=1))
         store.retry(lambda: c.log_artifact(run_id, str(path), ARTIFACT_DIR))
     spec = json.dumps(sweep_spec(rcfg), sort_keys=True, separators=(",", ":"))
-    tag = RunTag(done_tag(key), spec[:8000])
+    tag = store.tag(done_tag(key), spec[:8000])
     store.retry(lambda: c.log_batch(run_id, tags=[tag]))
 
 
@@ -169,7 +167,7 @@ def _evaluate_and_store(
     cell: Cell,
     rcfg: RobustnessConfig,
     code_version: str,
-    c: MlflowClient | None = None,
+    c: Any = None,
 ) -> tuple[dict[str, float], float]:
     """Evaluate one cell and store its result on its run -> (stats, seconds). Runs in this
     process (with its client ``c``) or in a worker of `robustness_pass`'s pool, which opens
@@ -261,7 +259,7 @@ def robustness_pass(
 def load_results(tracking_uri: str, grid: str, profile: str, rcfg: RobustnessConfig) -> Results:
     """Read the results of sweep `rcfg` from the FINISHED runs of grid/profile that hold them."""
     key = sweep_key(rcfg)
-    c = MlflowClient(tracking_uri)
+    c = store.client(tracking_uri)
     point_rows, run_rows = [], []
     nominal: dict[str, float] = {}
     for run in col._search_runs(c, grid, profile, ("FINISHED",)):

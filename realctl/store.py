@@ -78,6 +78,41 @@ def client(uri: str):
     return MlflowClient(tracking_uri=uri)
 
 
+def metric(key: str, value: float, timestamp: int, step: int):
+    """One metric point for `log_batch` (MLflow's entity, imported when first needed)."""
+    from mlflow.entities import Metric
+
+    return Metric(key, value, timestamp, step)
+
+
+def param(key: str, value: str):
+    """One param for `log_batch`."""
+    from mlflow.entities import Param
+
+    return Param(key, value)
+
+
+def tag(key: str, value: str):
+    """One run tag for `log_batch`."""
+    from mlflow.entities import RunTag
+
+    return RunTag(key, value)
+
+
+def errors() -> tuple[type[Exception], ...]:
+    """The exceptions MLflow raises for a store it cannot read or write (for ``except``)."""
+    from mlflow.exceptions import MlflowException
+
+    return (MlflowException,)
+
+
+def preload() -> None:
+    """Import what a cell's first store access needs (the fork server warms these up once)."""
+    import mlflow.entities  # noqa: F401
+    import mlflow.store.tracking.sqlalchemy_store  # noqa: F401  (1 s of the store's first open)
+    from mlflow.tracking import MlflowClient  # noqa: F401
+
+
 class StoreError(RuntimeError):
     """The tracking store cannot be opened (server down, unreadable file, ...)."""
 

@@ -216,3 +216,29 @@ def test_help_and_version_answer_without_importing_anything_heavy():
         )
         res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT)
         assert "HEAVY [] 0" in res.stderr, (args, res.stdout[-500:], res.stderr[-2000:])
+
+
+def _third_party_importers(root: Path, package: str) -> dict[str, int]:
+    """realctl module -> line of its first (executed, not TYPE_CHECKING) import of `package`."""
+    out: dict[str, int] = {}
+    for mod, path in _modules(root).items():
+        tree = ast.parse(path.read_text(), str(path))
+        skip = _type_checking_only(tree)
+        for node in ast.walk(tree):
+            if id(node) in skip:
+                continue
+            names = []
+            if isinstance(node, ast.Import):
+                names = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom) and not node.level:
+                names = [node.module or ""]
+            if any(n == package or n.startswith(package + ".") for n in names):
+                out.setdefault(mod, node.lineno)
+    return out
+
+
+def test_only_the_store_imports_mlflow():
+    """Every read and write of the tracking store goes through `realctl.store` (clients,
+    entities, errors, the fork server's preload); `realctl.ui_app` wraps MLflow's own server."""
+    importers = _third_party_importers(ROOT, "mlflow")
+    assert set(importers) == {"realctl.store", "realctl.ui_app"}, importers

@@ -153,11 +153,10 @@ def read_errors() -> tuple[type[Exception], ...]:
     """What a reading command turns into one line and exit 2: realctl's report errors and
     MLflow's. For an ``except`` clause: evaluated once an exception is raised, by when the
     command has imported MLflow (importing it here would slow every `realctl` call)."""
-    from mlflow.exceptions import MlflowException
-
+    from realctl import store
     from realctl.report.collect import ReportError
 
-    return (ReportError, MlflowException)
+    return (ReportError, *store.errors())
 
 
 def fail(message: str, code: int = 2) -> typer.Exit:

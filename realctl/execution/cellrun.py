@@ -58,12 +58,10 @@ def create_cell_run(
     c, exp_id: str, cell, opts, attempt: int, extra_tags: dict[str, str] | None = None
 ) -> str:
     """Create the cell's MLflow run (RUNNING) with its tags and params; returns the run id."""
-    from mlflow.entities import Param
-
     tags = cell_tags(cell, opts, attempt) | (extra_tags or {})
     run = store.retry(lambda: c.create_run(exp_id, run_name=cell.name, tags=tags))
     run_id = run.info.run_id
-    params = [Param(k, v[:6000]) for k, v in cell.params().items()]
+    params = [store.param(k, v[:6000]) for k, v in cell.params().items()]
     for i in range(0, len(params), 100):
         store.retry(lambda i=i: c.log_batch(run_id, params=params[i : i + 100]))
     return run_id

@@ -60,12 +60,10 @@ class ForkServerError(RuntimeError):
 def preload(envs: Iterable[str]) -> None:
     """Import (and warm) what the cells of these envs need, so forked children start at once."""
     envs = set(envs)
-    import mlflow.entities  # noqa: F401
-    import mlflow.store.tracking.sqlalchemy_store  # noqa: F401  (1 s of the store's first open)
-    from mlflow.tracking import MlflowClient  # noqa: F401
-
     import realctl.execution.worker  # noqa: F401
-    import realctl.store  # noqa: F401
+    import realctl.store
+
+    realctl.store.preload()
 
     if "probe" in envs:
         import realctl.probe  # noqa: F401

@@ -70,11 +70,9 @@ def _cell_task(spec: dict[str, Any], extra_env: dict[str, str], timeout: float |
 
     def on_start(pid: int) -> None:
         try:  # informative only (where and in which process the cell runs): never fail on it
-            from mlflow.entities import RunTag
-
             c = store.client(spec["tracking_uri"])
             tags = {schema.TAG_PID: str(pid), TAG_RAY_NODE: node, TAG_RAY_WORKER_PID: os.getpid()}
-            c.log_batch(spec["run_id"], tags=[RunTag(k, str(v)) for k, v in tags.items()])
+            c.log_batch(spec["run_id"], tags=[store.tag(k, str(v)) for k, v in tags.items()])
         except Exception:
             pass
 

@@ -91,7 +91,9 @@ def _continuous_envs() -> tuple[str, ...]:
 
 def _preimport(env: str) -> None:
     """Import the cell's heavy modules up front (while the collector is off, see the doc)."""
-    import mlflow.entities  # noqa: F401  (the sink's Metric / RunTag)
+    from realctl import store
+
+    store.preload()  # the sink's metric points and tags
 
     if env == "frozenlake":
         import real.frozenlake  # noqa: F401  (numba, gymnasium, the categorical models)

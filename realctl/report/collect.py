@@ -12,14 +12,16 @@ import tempfile
 from collections.abc import Iterable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pandas as pd
-from mlflow import MlflowClient
-from mlflow.entities import Run
 
 from real.config import CONTINUOUS_ENVS
-from realctl import schema
+from realctl import schema, store
+
+if TYPE_CHECKING:
+    from mlflow.entities import Run
 
 # Columns of the tidy frame, in order: one row per (run, metric, step).
 COLUMNS = (
@@ -99,9 +101,7 @@ def _quote(value: str) -> str:
     return f"'{value}'"
 
 
-def _search_runs(
-    client: MlflowClient, grid: str, profile: str, statuses: Sequence[str] | None
-) -> list[Run]:
+def _search_runs(client: Any, grid: str, profile: str, statuses: Sequence[str] | None) -> list[Run]:
     """Every run of experiment ``"<grid>/<profile>"`` carrying realctl's tags, paged through."""
     exp = client.get_experiment_by_name(schema.experiment_name(grid, profile))
     if exp is None:
@@ -170,7 +170,7 @@ def list_runs(
     Returns a frame with columns `RUN_COLUMNS`; ``eps`` is NaN for the mean baseline,
     ``start_time`` is MLflow's epoch milliseconds. ``statuses=None`` keeps every status.
     """
-    client = MlflowClient(tracking_uri)
+    client = store.client(tracking_uri)
     rows = [_run_fields(r) for r in _search_runs(client, grid, profile, statuses)]
     frame = pd.DataFrame(rows, columns=list(RUN_COLUMNS))
     return frame.astype({"eps": float, "seed": "int64"})
@@ -199,7 +199,7 @@ def collect(
     I/O-bound (HTTP against a server, sqlite reads locally), so 150 runs x 10 metrics stay
     seconds, not minutes.
     """
-    client = MlflowClient(tracking_uri)
+    client = store.client(tracking_uri)
     runs = _search_runs(client, grid, profile, statuses)
     wanted = None if metrics is None else set(metrics)
     jobs = [
@@ -275,7 +275,7 @@ def sweep_table(
 ) -> pd.DataFrame:
     """run_id plus one column per swept field (values as in the params); no rows without a
     sweep. Columns in the order the fields first appear."""
-    client = MlflowClient(tracking_uri)
+    client = store.client(tracking_uri)
     rows = [
         {"run_id": r.info.run_id, **sweep_values(r.data.tags)}
         for r in _search_runs(client, grid, profile, statuses)
@@ -308,7 +308,7 @@ def load_snapshot(tracking_uri: str, run_id: str, name: str) -> dict[str, np.nda
     (16, 4, 16) and ``samples`` (scalar). The download goes to a temporary directory that is
     removed before returning; the arrays are loaded into memory first.
     """
-    client = MlflowClient(tracking_uri)
+    client = store.client(tracking_uri)
     with tempfile.TemporaryDirectory(prefix="realctl-snap-") as tmp:
         try:
             local = client.download_artifacts(run_id, name, dst_path=tmp)
@@ -320,7 +320,7 @@ def load_snapshot(tracking_uri: str, run_id: str, name: str) -> dict[str, np.nda
 
 def latest_profile(tracking_uri: str, grid: str) -> str | None:
     """The profile of ``grid`` whose experiment holds the most recently started run, if any."""
-    client = MlflowClient(tracking_uri)
+    client = store.client(tracking_uri)
     exps = client.search_experiments(filter_string=f"name LIKE {_quote(grid + '/%')}")
     if not exps:
         return None
@@ -342,7 +342,7 @@ def latest_profile(tracking_uri: str, grid: str) -> str | None:
 def stored_profiles(tracking_uri: str, grids: Iterable[str] | None = None) -> set[str]:
     """The profiles that have a ``"<grid>/<profile>"`` experiment for any of ``grids`` (None:
     any grid); for the hint after "no runs" at the default profile."""
-    client = MlflowClient(tracking_uri)
+    client = store.client(tracking_uri)
     wanted = None if grids is None else set(grids)
     out = set()
     for exp in client.search_experiments():
@@ -501,7 +501,7 @@ def run_records(
     Still no metric histories: one paged search. Used to check that the runs of a curve share one
     config, to warn about mixed code versions, and to time finished cells for ETAs.
     """
-    client = MlflowClient(tracking_uri)
+    client = store.client(tracking_uri)
     rows = []
     for run in _search_runs(client, grid, profile, statuses):
         row = _run_fields(run)
@@ -535,7 +535,7 @@ def machine_fields(tags: dict[str, str], params: dict[str, str]) -> dict[str, st
 
 def snapshot_names(tracking_uri: str, run_id: str) -> dict[int, str]:
     """The FrozenLake snapshot artifacts of a run: ``{samples: "frozenlake_<samples>.npz"}``."""
-    client = MlflowClient(tracking_uri)
+    client = store.client(tracking_uri)
     prefix, suffix = schema.FROZENLAKE_SNAPSHOT.split("{samples}")
     out: dict[int, str] = {}
     for art in client.list_artifacts(run_id):
