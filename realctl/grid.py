@@ -22,12 +22,11 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+from real import env_registry
 from real.config import (
     CONTINUOUS_ENVS,
     ROBUST_DEFAULTS,
     ConfigError,
-    ContinuousConfig,
-    FrozenLakeConfig,
     RobustnessConfig,
 )
 from realctl.probe import ProbeConfig
@@ -35,12 +34,9 @@ from realctl.schema import format_value, run_name, sweep_label
 
 CELL_SCHEMA = 1  # bump when a change makes old finished runs incomparable
 
+# The env registry's envs and the test suite's probe cell kind.
 CONFIG_CLASSES: dict[str, type] = {
-    "frozenlake": FrozenLakeConfig,
-    "cartpole": ContinuousConfig,
-    "pendulum": ContinuousConfig,
-    "inverted_pendulum": ContinuousConfig,
-    "inverted_double_pendulum": ContinuousConfig,
+    **{name: env.config_class for name, env in env_registry.ENVS.items()},
     "probe": ProbeConfig,
 }
 # The envs a user may name (the probe is the test suite's own cell kind: accepted, not offered).
@@ -252,7 +248,8 @@ def _hashed_config(env: str, config: Any) -> dict[str, Any]:
 
 
 def _family(env: str) -> str:
-    return "frozenlake" if env == "frozenlake" else "continuous"
+    # The probe hashes as a continuous cell always did.
+    return env_registry.TABULAR if env_registry.is_tabular(env) else env_registry.CONTINUOUS
 
 
 def hashed_fields(env: str, config: Any) -> dict[str, Any]:

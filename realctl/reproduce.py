@@ -23,6 +23,7 @@ from typing import Any
 import pandas as pd
 
 from real.config import CONTINUOUS_ENVS
+from real.env_registry import is_tabular
 from realctl import store
 from realctl.grid import Cell, Experiments, GridError
 from realctl.report import collect as col
@@ -55,7 +56,7 @@ def probe_seconds(cell: Cell) -> float:
     try:
         sink = MemorySink()
         t0 = time.perf_counter()
-        if cell.env == "frozenlake":
+        if is_tabular(cell.env):
             n = cfg.total_samples // cfg.steps_per_iter
             k = min(n, PROBE_FROZENLAKE_ITERATIONS)
             short = dataclasses.replace(

@@ -37,6 +37,7 @@ import numpy as np
 import pandas as pd
 
 from real.config import RobustnessConfig
+from real.env_registry import is_tabular
 from realctl import schema, store
 from realctl.execution.runner import cell_states
 from realctl.grid import Cell, Experiments
@@ -61,8 +62,9 @@ def sweep_spec(rcfg: RobustnessConfig) -> dict[str, Any]:
         "env": rcfg.env,
         "sweep": {k: [float(v) for v in vals] for k, vals in rcfg.sweep},
         "grid2d": list(rcfg.grid2d),
-        "episodes": 0 if rcfg.env == "frozenlake" else rcfg.episodes,
-        "seed": 0 if rcfg.env == "frozenlake" else rcfg.seed,
+        # A tabular env is evaluated exactly: no episodes, no seed.
+        "episodes": 0 if is_tabular(rcfg.env) else rcfg.episodes,
+        "seed": 0 if is_tabular(rcfg.env) else rcfg.seed,
     }
 
 
@@ -96,7 +98,7 @@ def evaluate_cell(c, run_id: str, cell: Cell, rcfg: RobustnessConfig):
     """Load the run's final policy artifact and evaluate it over the sweep -> SweepResult."""
     from real import robustness as rb  # torch: only an evaluation needs it, not a report
 
-    if cell.env == "frozenlake":
+    if is_tabular(cell.env):
         data = _download(c, run_id, schema.FROZENLAKE_ARTIFACT)
         with np.load(io.BytesIO(data), allow_pickle=False) as z:
             arrays = {k: np.array(z[k]) for k in z.files}

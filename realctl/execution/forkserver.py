@@ -73,7 +73,9 @@ def preload(envs: Iterable[str]) -> None:
         torch.set_num_threads(1)
         torch.set_flush_denormal(True)
         import real.algorithm  # noqa: F401
-    if "frozenlake" in envs:
+    from real.env_registry import is_tabular
+
+    if any(is_tabular(e) for e in envs):
         # A tiny cell into a throwaway sink loads every compiled (numba) function from its cache,
         # ~0.4 s that each child would otherwise pay. It draws from its own generators only.
         from real.config import FrozenLakeConfig

@@ -91,11 +91,12 @@ def _continuous_envs() -> tuple[str, ...]:
 
 def _preimport(env: str) -> None:
     """Import the cell's heavy modules up front (while the collector is off, see the doc)."""
+    from real.env_registry import is_tabular
     from realctl import store
 
     store.preload()  # the sink's metric points and tags
 
-    if env == "frozenlake":
+    if is_tabular(env):
         import real.frozenlake  # noqa: F401  (numba, gymnasium, the categorical models)
     elif env in _continuous_envs():
         import real.continuous  # noqa: F401

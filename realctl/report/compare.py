@@ -25,6 +25,7 @@ import pandas as pd
 from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
 
+from real import env_registry
 from realctl.report.claims import (
     Settings,
     auc,
@@ -326,7 +327,7 @@ def run_compare(
         band=band,
         curves=curves,
     )
-    xlabel = "real env samples" if env == "frozenlake" else "iteration"
+    xlabel = env_registry.get(env).x_label
     fig = figure(data, results, grid=grid, metric=metric, xlabel=xlabel)
     by_curve: dict = {}
     warnings = []

@@ -24,6 +24,7 @@ import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 
+from real import env_registry
 from realctl.report.collect import (
     Curve,
     NoRunsError,
@@ -108,14 +109,8 @@ FROZENLAKE_DOWN = 1  # gymnasium FrozenLake actions: 0 Left, 1 Down, 2 Right, 3 
 # Pendulum-v1 step costs -16.3..0, so a return is <= 0; cosine similarity of two probability
 # vectors is in [0, 1].
 BOUNDS: dict[tuple[str, str], Bounds] = {
-    ("frozenlake", RETURN): (0.0, 1.0),
+    **{(name, RETURN): env.return_bounds for name, env in env_registry.ENVS.items()},
     ("frozenlake", COSINE): (0.0, 1.0),
-    ("cartpole", RETURN): (0.0, 500.0),
-    ("pendulum", RETURN): (None, 0.0),
-    # InvertedPendulum-v5: 1 a step alive, 1000 steps; InvertedDoublePendulum-v5: at most
-    # 10 - 0.64 a step (the alive bonus less the distance penalty of the upright tip at 1.2).
-    ("inverted_pendulum", RETURN): (0.0, 1000.0),
-    ("inverted_double_pendulum", RETURN): (None, 9360.0),
 }
 
 
@@ -129,13 +124,12 @@ class WrongEnvError(ReportError):
 
 
 # How titles name an env (the runs' tag holds "frozenlake" or "FrozenLake-v1").
-ENV_TITLES = {
-    "frozenlake": "FrozenLake",
-    "cartpole": "CartPole",
-    "pendulum": "Pendulum",
-    "inverted_pendulum": "InvertedPendulum",
-    "inverted_double_pendulum": "InvertedDoublePendulum",
-}
+ENV_TITLES = {name: env.title for name, env in env_registry.ENVS.items()}
+
+
+def _x_label(env: str) -> str:
+    """What a curve's step counts for runs of ``env`` (iterations for an unknown one)."""
+    return env_registry.ENVS[env].x_label if env in env_registry.ENVS else "iteration"
 
 
 def env_family(env: str) -> str:
@@ -514,7 +508,7 @@ def adversary(
     disagree_curves = curves_in(df[df["metric"] == DISAGREEMENT])
     adv_curves = [c for c in curves_in(df[df["metric"] == PICKS_WORST]) if c != BASELINE]
     env = str(df["env"].iloc[0]) if len(df) else ""
-    xlabel = "real env samples" if env == "frozenlake" else "iteration"
+    xlabel = _x_label(env)
     share = df[df["metric"] == SIGNAL_SHARE]
     n_panels = 4 if len(share) else 3
     fig = Figure(figsize=(5 * n_panels, 4.2), layout="constrained")
@@ -538,7 +532,7 @@ def adversary(
     parts += [agg_r.assign(panel="a", metric=PICKS_WORST_RANDOM)]
 
     agg_d = aggregate(df, DISAGREEMENT, band, curves=disagree_curves)
-    unit = "JSD, bits" if env == "frozenlake" else "std over members / target std"
+    unit = "JSD, bits" if env_registry.is_tabular(env) else "std over members / target std"
     plot_curves(ax_b, agg_d, xlabel=xlabel, ylabel=f"disagreement ({unit})", title="(b) members")
     parts.append(agg_d.assign(panel="b", metric=DISAGREEMENT))
 

@@ -102,10 +102,9 @@ def curve_runs(df: pd.DataFrame, curves: Iterable[Curve] | None = None) -> dict[
 def _neutral_param(params: dict[str, str], key: str) -> str:
     """The param string a run made before config field `key` existed stands for: the field's
     neutral value (realctl.grid.ADDED_FIELDS), the behaviour it ran with; else "<unset>"."""
-    from realctl.grid import ADDED_FIELDS
+    from realctl.grid import ADDED_FIELDS, _family
 
-    family = "frozenlake" if params.get("env") == "frozenlake" else "continuous"
-    added = ADDED_FIELDS.get(family, {})
+    added = ADDED_FIELDS.get(_family(params.get("env", "")), {})
     return str(added[key]) if key in added else "<unset>"
 
 

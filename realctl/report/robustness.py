@@ -29,6 +29,7 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
 
 from real.config import RobustnessConfig
+from real.env_registry import is_tabular
 from realctl.report import claims as claims_mod
 from realctl.report.collect import Curve, curves_in, select_curve
 from realctl.report.figures import BOUNDS, ENV_TITLES, RETURN, FigureResult
@@ -288,7 +289,7 @@ def plot_heatmap(
 
 
 def _ylabel(env: str) -> str:
-    return "success within 100 steps (exact)" if env == "frozenlake" else "average return"
+    return "success within 100 steps (exact)" if is_tabular(env) else "average return"
 
 
 def sweep_figure(res: Results, band: str = "std") -> FigureResult:
@@ -432,10 +433,10 @@ def grid_markdown(rep, level: int = 3) -> list[str]:
     env = ENV_TITLES.get(r.env, rep.grid)
     sweep = "; ".join(f"`{k}` {', '.join(f'{v:.4g}' for v in vals)}" for k, vals in r.sweep)
     grid2d = f"; 2-D grid `{r.grid2d[0]}` × `{r.grid2d[1]}`" if r.grid2d else ""
-    eps = "exact" if r.env == "frozenlake" else f"{r.episodes} episodes a point"
+    eps = "exact" if is_tabular(r.env) else f"{r.episodes} episodes a point"
     L += [f"{h} {env} (`{rep.grid}`)", "", f"Sweep `{rep.key}`: {sweep}{grid2d}; {eps}.", ""]
     L += [markdown_table(rep.table), ""]
-    if r.env == "frozenlake":
+    if is_tabular(r.env):
         L.append(
             "*robust vs members*: exact success of the stored policy when an adversary picks, "
             "per transition, the worst of the cell's learned members; *robust-optimal*: the "
