@@ -9,7 +9,7 @@ from __future__ import annotations
 import functools
 import math
 import typing
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, field, fields
 from typing import Literal
 
 Variant = Literal["real", "mean"]
@@ -24,6 +24,23 @@ PRECISIONS: tuple[str, ...] = ("auto", *MATMUL_PRECISIONS)
 
 THESIS_MAP: tuple[str, ...] = ("SFFF", "FFHF", "FFFF", "FHFG")
 MODELS: tuple[str, ...] = ("deterministic", "gaussian")  # ContinuousConfig.model
+
+
+def added(default: object, *, neutral: object) -> typing.Any:
+    """A config field added after realctl's first stored runs (its CELL_SCHEMA 1):
+    ``neutral`` is the value that behaves as the code did before the field existed. A cell
+    holding it hashes as if the field did not exist (realctl's cell key), so runs stored before
+    it stay valid; any other value enters the hash. Stated apart from ``default`` on purpose: a
+    default may change later, the neutral value never does."""
+    return field(default=default, metadata={NEUTRAL: neutral})
+
+
+NEUTRAL = "neutral"  # the metadata key of `added`
+
+
+def neutral_values(cls: type) -> dict[str, object]:
+    """{field: neutral value} of a config class's added fields (`added`)."""
+    return {f.name: f.metadata[NEUTRAL] for f in fields(cls) if NEUTRAL in f.metadata}
 
 
 class ConfigError(ValueError):
@@ -162,44 +179,46 @@ class FrozenLakeConfig:
     snapshot_samples: tuple[int, ...] = (900,)  # extra Q/model snapshots (fig3)
     # Not in the thesis (its future work: diverse members): each member fits its own bootstrap
     # resample of the buffer, redrawn at every fit (real/models/categorical.py).
-    bootstrap: bool = False
+    bootstrap: bool = added(False, neutral=False)
     # Switches restoring quirks of the authors' code (docs/REPRODUCTION.md); the defaults are
     # realctl's (thesis) behaviour, the other value the authors' Gridworld_code.
     # Greedy ties (both players, ε-greedy choices and evaluation): "random" or "lowest" index
     # (np.argmax: an all-zero row picks Left / member 0).
-    argmax_ties: Literal["random", "lowest"] = "random"
+    argmax_ties: Literal["random", "lowest"] = added("random", neutral="random")
     # Model input for the action: "onehot" (S + A inputs, float32) or "scalar" (one-hot(s) and
     # the raw index 0..A-1 as one input, S + 1 inputs, float64 weights and fit, as the authors).
-    action_input: Literal["onehot", "scalar"] = "onehot"
+    action_input: Literal["onehot", "scalar"] = added("onehot", neutral="onehot")
     # The real episode: carried across iterations ("carry"), or the env reset at the start of
     # every iteration's collection, dropping the unfinished episode ("iteration").
-    real_reset: Literal["carry", "iteration"] = "carry"
+    real_reset: Literal["carry", "iteration"] = added("carry", neutral="carry")
     # Store steps_per_iter - 1 real transitions per iteration while the sample count (x-axis)
     # still advances by steps_per_iter (the authors' counter starts each collection at 1).
-    collect_one_less: bool = False
+    collect_one_less: bool = added(False, neutral=False)
     # Model fit minibatch order: a fresh permutation per member every epoch ("epoch") or one per
     # member per fit, reused by every epoch ("fit").
-    model_shuffle: Shuffle = "epoch"
+    model_shuffle: Shuffle = added("epoch", neutral="epoch")
     # Adversary bootstrap action a' in s': the main player's next action ("next_action") or a
     # separate ε-greedy draw made before the main table's update ("separate"; the action taken
     # next is drawn again after it).
-    adversary_bootstrap: Literal["next_action", "separate"] = "next_action"
+    adversary_bootstrap: Literal["next_action", "separate"] = added(
+        "next_action", neutral="next_action"
+    )
     # Learned-env evaluation episodes start from S ("start") or, like imagination, from a buffer
     # state with probability delta ("buffer", the authors' model-env reset).
-    learned_eval_start: Literal["start", "buffer"] = "start"
+    learned_eval_start: Literal["start", "buffer"] = added("start", neutral="start")
     # Floating-point kernels the cell's process runs: "portable" (the same numbers on every x86
     # CPU with AVX2: torch's AVX2 kernels, MKL's COMPATIBLE branch; set by the tool when it
     # starts the process, realctl/execution/numerics.py) or "native" (each library's fastest
     # kernels for this CPU, whose sums differ in order by CPU kind; the learning amplifies that,
     # so the curves differ between an AVX-512 Intel and an AVX2 AMD). Not in the thesis.
-    numerics: Literal["portable", "native"] = "portable"
+    numerics: Literal["portable", "native"] = added("portable", neutral="native")
     # Who picks the member (real/adversary.py): "q_table" (the thesis's: a Q table over
     # (s, a, member), learned on -r), "critic_min" (the member whose p_m(.|s,a) gives the lowest
     # r + gamma V(s') under the main player's current Q table: the exact inner minimisation,
     # nothing learned) or "scorer" (a learned value of next states that scores each member's
     # p_m(.|s,a), so the choice does not depend on the members' order). eps mixes in uniform
     # picks for every kind. Not in the thesis but "q_table".
-    adversary_kind: Literal["q_table", "critic_min", "scorer"] = "q_table"
+    adversary_kind: Literal["q_table", "critic_min", "scorer"] = added("q_table", neutral="q_table")
 
     def __post_init__(self) -> None:
         _check_common(self)
@@ -278,54 +297,56 @@ class ContinuousConfig:
     # Not in the thesis (its future work): "gaussian" members predict a mean and a log-variance
     # per state dim (PETS-style, real/models/gaussian.py) and imagination samples s' from the
     # chosen member; "deterministic" is the thesis's MSE ensemble.
-    model: Literal["deterministic", "gaussian"] = "deterministic"
+    model: Literal["deterministic", "gaussian"] = added("deterministic", neutral="deterministic")
     # Each member fits its own bootstrap resample of the buffer, redrawn at every fit.
-    bootstrap: bool = False
+    bootstrap: bool = added(False, neutral=False)
     # Switches restoring quirks of the authors' Deterministic_model_code (docs/REPRODUCTION.md);
     # the defaults are realctl's behaviour, the other value the authors'.
     # Every net (dynamics, reward, policy, critic, adversary) sees x / ||x|| of its concatenated
     # input instead of z-scored (models) or raw (policy, critic, adversary) inputs.
-    l2_inputs: bool = False
+    l2_inputs: bool = added(False, neutral=False)
     # Rows the model fit uses: the whole FIFO buffer ("buffer") or its oldest samples_per_iter
     # rows ("oldest": the authors' permutation over the new batch's size indexing the buffer).
-    model_fit_rows: Literal["buffer", "oldest"] = "buffer"
+    model_fit_rows: Literal["buffer", "oldest"] = added("buffer", neutral="buffer")
     # Fit minibatch order: a fresh permutation per member every epoch ("epoch") or one per member
     # per fit, reused by every epoch ("fit").
-    model_shuffle: Shuffle = "epoch"
+    model_shuffle: Shuffle = added("epoch", neutral="epoch")
     # tanh on the policy's output: CartPole logits / Pendulum mean bounded to [-1, 1].
-    policy_tanh: bool = False
+    policy_tanh: bool = added(False, neutral=False)
     # Adversary REINFORCE signal: minus the main player's normalised advantage ("advantage") or
     # minus its raw return-to-go, no baseline ("none").
-    adversary_baseline: Literal["advantage", "none"] = "advantage"
+    adversary_baseline: Literal["advantage", "none"] = added("advantage", neutral="advantage")
     # Bootstrap of a cut (truncated) imagined rollout: gamma * V(s') of the next state
     # ("next_value") or V(s) of the last state acted from, undiscounted ("last_value").
-    cut_bootstrap: Literal["next_value", "last_value"] = "next_value"
+    cut_bootstrap: Literal["next_value", "last_value"] = added("next_value", neutral="next_value")
     # The Pendulum action the models and the adversary see: the torque clipped to the env's
     # range ("clipped") or the raw Gaussian sample ("raw"). CartPole's action is an index.
-    model_action: Literal["clipped", "raw"] = "clipped"
+    model_action: Literal["clipped", "raw"] = added("clipped", neutral="clipped")
     # Nets with PReLU hidden activations instead of tanh (policy, critic, adversary) or ReLU
     # (reward net): any of PRELU_NETS.
-    prelu: tuple[str, ...] = ()
+    prelu: tuple[str, ...] = added((), neutral=())
     # The critic's Adam rate; None: ppo_lr, one rate for policy and critic.
-    critic_lr: float | None = None
+    critic_lr: float | None = added(None, neutral=None)
     # Entropy bonus coefficient in the actor loss (pl - coef * entropy).
-    entropy_coef: float = 0.0
+    entropy_coef: float = added(0.0, neutral=0.0)
     # Not in the thesis: stop an iteration's PPO update early, before the first minibatch step
     # whose approximate KL from the iteration's starting policy exceeds 1.5 x this (SB3's
     # target_kl). None: every epoch runs (the thesis). See
     # docs/studies/pendulum-paper-v1.md.
-    ppo_target_kl: float | None = None
+    ppo_target_kl: float | None = added(None, neutral=None)
     # Not in the thesis: clip each PPO minibatch step's gradient to this global L2 norm over the
     # policy's and the critic's parameters (CleanRL's and SB3's 0.5). None: no clipping (the
     # thesis). A candidate of the pre-registered test in docs/studies/ppo-test.md.
-    ppo_max_grad_norm: float | None = None
+    ppo_max_grad_norm: float | None = added(None, neutral=None)
     # Who picks the member (real/adversary.py): "reinforce" (the thesis's: an MLP over (s, a)
     # giving one logit per member index, trained by REINFORCE), "critic_min" (the member whose
     # predicted next state the main player's critic values lowest: the exact inner minimisation
     # over the ensemble, nothing learned) or "scorer" (one shared MLP scores each member's
     # predicted outcome, trained by the same REINFORCE signal; the members' order does not
     # matter). eps mixes in uniform picks for every kind. Not in the thesis but "reinforce".
-    adversary_kind: Literal["reinforce", "critic_min", "scorer"] = "reinforce"
+    adversary_kind: Literal["reinforce", "critic_min", "scorer"] = added(
+        "reinforce", neutral="reinforce"
+    )
 
     def __post_init__(self) -> None:
         _check_common(self)

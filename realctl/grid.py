@@ -27,7 +27,10 @@ from real.config import (
     CONTINUOUS_ENVS,
     ROBUST_DEFAULTS,
     ConfigError,
+    ContinuousConfig,
+    FrozenLakeConfig,
     RobustnessConfig,
+    neutral_values,
 )
 from realctl.probe import ProbeConfig
 from realctl.schema import format_value, run_name, sweep_label
@@ -131,39 +134,13 @@ SCHEMA1_FIELDS: dict[str, frozenset[str]] = {
         ]
     ),
 }
+# Each config class declares its added fields' neutral values beside the fields
+# (`real.config.added`); a field added since CELL_SCHEMA 1 without one fails a test
+# (tests/realctl/test_grid.py). (precision, added later too, is an execution field: never
+# hashed, see EXECUTION_FIELDS.)
 ADDED_FIELDS: dict[str, dict[str, Any]] = {
-    # The switches restoring the authors' quirks (docs/REPRODUCTION.md), at realctl's behaviour,
-    # and the options beyond the thesis (bootstrap, Gaussian members, bf16) at the thesis's.
-    "frozenlake": {
-        "bootstrap": False,
-        "argmax_ties": "random",
-        "action_input": "onehot",
-        "real_reset": "carry",
-        "collect_one_less": False,
-        "model_shuffle": "epoch",
-        "adversary_bootstrap": "next_action",
-        "learned_eval_start": "start",
-        "numerics": "native",
-        "adversary_kind": "q_table",
-    },
-    # (precision, added later too, is an execution field: never hashed, see EXECUTION_FIELDS.)
-    "continuous": {
-        "model": "deterministic",
-        "bootstrap": False,
-        "l2_inputs": False,
-        "model_fit_rows": "buffer",
-        "model_shuffle": "epoch",
-        "policy_tanh": False,
-        "adversary_baseline": "advantage",
-        "cut_bootstrap": "next_value",
-        "model_action": "clipped",
-        "adversary_kind": "reinforce",
-        "prelu": (),
-        "critic_lr": None,
-        "entropy_coef": 0.0,
-        "ppo_target_kl": None,
-        "ppo_max_grad_norm": None,
-    },
+    env_registry.TABULAR: neutral_values(FrozenLakeConfig),
+    env_registry.CONTINUOUS: neutral_values(ContinuousConfig),
 }
 DEVICES = ("cpu", "cuda", "auto")
 

@@ -1,7 +1,8 @@
 """The CartPole/Pendulum switches restoring the authors' quirks: each changes what it says.
 
 At their defaults a cell is the one from before they existed (the stored runs' hashes are
-pinned in tests/realctl/test_grid.py; the neutral values are in realctl/grid.py ADDED_FIELDS).
+pinned in tests/realctl/test_grid.py; the neutral values are declared with the fields,
+`real.config.added`).
 """
 
 from __future__ import annotations
@@ -511,3 +512,13 @@ def test_build_agent_passes_every_ppo_and_adversary_setting_on() -> None:
     )
     assert adv.opt.param_groups[0]["lr"] == 2e-3
     assert ensemble.n_members == 4
+
+
+def test_a_neutral_value_is_stated_apart_from_the_default():
+    from real.config import FrozenLakeConfig, neutral_values
+
+    neutral = neutral_values(FrozenLakeConfig)
+    # FrozenLake's numerics default to portable, but runs made before the field ran native.
+    assert FrozenLakeConfig().numerics == "portable" and neutral["numerics"] == "native"
+    assert neutral_values(ContinuousConfig)["ppo_max_grad_norm"] is None
+    assert "n_members" not in neutral  # a schema-1 field has no neutral value
