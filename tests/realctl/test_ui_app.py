@@ -88,17 +88,23 @@ def test_the_script_stores_the_model_training_mode_and_the_run_charts():
 
 
 def test_the_names_the_script_writes_are_the_ones_mlflows_ui_reads():
-    # An MLflow upgrade that renames a key fails here, not silently in the browser.
+    # An MLflow upgrade that renames a key fails here, not silently in the browser. (Patterns,
+    # not literal text: a rebuild renames the minified identifiers.)
     build = Path(mlflow.server.__file__).parent / "js" / "build" / "static" / "js"
     bundle = "".join(p.read_text(errors="replace") for p in build.glob("*.js"))
-    assert 'key:"mlflow.workflowType",version:1' in bundle
-    assert "=(e,t)=>`${e}_v${t}`" in bundle  # useLocalStorage's key: <key>_v<version>
-    assert 'MACHINE_LEARNING="machine_learning"' in bundle
-    assert '["MLflowLocalStorage",r.version,this.scope,e].join("-")' in bundle
-    assert 'r.version="1.1"' in bundle
-    assert 'getStoreForComponent("RunPage",t)' in bundle
-    assert "`${e.runInfo.runUuid}-${e.mode}`" in bundle and 'mode:"model"' in bundle
-    assert 'getItem("chartUIState")' in bundle
+    patterns = [
+        r'key:"mlflow\.workflowType",version:1\b',
+        r"=\((\w+),(\w+)\)=>`\$\{\1\}_v\$\{\2\}`",  # useLocalStorage: <key>_v<version>
+        r'MACHINE_LEARNING="machine_learning"',
+        r'\["MLflowLocalStorage",\w+\.version,this\.scope,\w+\]\.join\("-"\)',
+        r'\w+\.version="1\.1"',
+        r'getStoreForComponent\("RunPage",\w+\)',
+        r"`\$\{\w+\.runInfo\.runUuid\}-\$\{\w+\.mode\}`",
+        r'mode:"model"',
+        r'getItem\("chartUIState"\)',
+    ]
+    for pattern in patterns:
+        assert re.search(pattern, bundle), pattern
     assert ui_app.WORKFLOW_KEY == "mlflow.workflowType_v1"
     assert ui_app.RUN_CHARTS_KEY == "MLflowLocalStorage-1.1-RunPage-{run_id}-model-chartUIState"
 
