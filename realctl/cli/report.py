@@ -13,9 +13,10 @@ from __future__ import annotations
 
 import dataclasses
 import os
+from collections.abc import Callable
 from enum import StrEnum
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated
+from typing import TYPE_CHECKING, Annotated, Any
 
 import click
 import typer
@@ -104,8 +105,8 @@ def _echo_written(written: Written) -> None:
 
 def _curve_command(
     name: str,
-    build: str,
-    metric: object,
+    build: Callable[[], Callable[..., Any]],
+    metrics: tuple[str, ...],
     *,
     grid: str,
     profile: str | None,
@@ -115,9 +116,8 @@ def _curve_command(
     tracking_uri: str | None,
     config: Path | None,
 ) -> None:
-    """One curve figure: `build` names its drawing function in `realctl.report.figures`, and
-    `metric` what it reads (imported here, when the command runs)."""
-    from realctl.report import figures
+    """One curve figure: ``build()`` gives its drawing function (imported when the command
+    runs), ``metrics`` what it reads from each run."""
     from realctl.report.curve_figure import write_curve_figure
 
     uri = None
@@ -125,8 +125,8 @@ def _curve_command(
         uri, profile = resolve_store_and_profile(tracking_uri, grid, profile)
         written = write_curve_figure(
             name,
-            getattr(figures, build),
-            metric,  # type: ignore[arg-type]
+            build(),
+            metrics,
             tracking_uri=uri,
             grid=grid,
             profile=profile,
@@ -155,8 +155,8 @@ def _add_figure_command(spec: FigureSpec) -> None:
     ) -> None:
         _curve_command(
             spec.name,
-            spec.build.split(":")[1],
-            spec.metrics if spec.reads else spec.metric,
+            spec.builder,
+            spec.metrics,
             grid=grid,
             profile=profile,
             band=band,
@@ -192,12 +192,12 @@ def adversary(
     Writes adversary_<grid>.<format>/.csv/.provenance.json; needs runs that logged
     model/disagreement and adversary/picks_worst (real/diagnostics.py).
     """
-    from realctl.report.figures import ADVERSARY_METRICS
+    from realctl.report import figures
 
     _curve_command(
         f"adversary_{grid}",
-        "adversary",
-        ADVERSARY_METRICS,
+        lambda: figures.adversary,
+        figures.ADVERSARY_METRICS,
         grid=grid,
         profile=profile,
         band=band,
