@@ -107,6 +107,17 @@ def test_gaussian_and_bootstrap_members_run_and_are_seeded(env: str) -> None:
     assert not any(k.startswith("adversary/") for k in baseline.metrics)
 
 
+def test_critic_min_over_gaussian_members_uses_the_worst_member() -> None:
+    """The Gaussian-member adversary test's cell kind (paper_gaussian_critic_min): critic_min
+    ranks Gaussian members by their mean prediction, so at eps=0 every member used is the worst
+    by the diagnostic's own ranking, and sampling their next states leaves the runs seeded."""
+    kw = dict(env="pendulum", model="gaussian", adversary_kind="critic_min", eps=0.0)
+    a, b = _run(seed=1, **kw), _run(seed=1, **kw)
+    assert a.curve("adversary/picks_worst_sampled") == [1.0, 1.0]
+    assert a.curve("adversary/picks_worst") == [1.0, 1.0]
+    assert a.curve("eval/return") == b.curve("eval/return")
+
+
 def test_ppo_target_kl_cuts_each_iterations_update() -> None:
     # the full update: 5 epochs of 1000 // 1000 minibatches; a tiny target stops it after the
     # first step (before it, the policy is the batch's own: KL 0)
