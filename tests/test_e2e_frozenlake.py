@@ -288,3 +288,62 @@ def test_report_adversary_draws_the_diagnostics_from_the_store(smoke_store):
     assert len(summary) == 2 * len(per_run)  # first and last window per instance
     for _, row in summary.iterrows():
         assert row["mean"] == pytest.approx(np.mean(per_run[row.eps]))
+
+
+def test_report_kind_tests_a_kind_against_its_base_profile(smoke_store):
+    """`realctl report kind` (issue 40): critic_min's REAL eps=0 against the smoke profile's
+    baseline and Q-table REAL eps=0, learning and robustness, the early effect recomputed by hand
+    from MLflow. Last in the file: it adds the smoke_critic_min experiment to the store."""
+    import math
+
+    import pandas as pd
+
+    uri = f"sqlite:///{smoke_store / 'mlflow.db'}"
+    kind = ["--grid", "frozenlake", "--profile", "smoke_critic_min", "--tracking-uri", uri]
+    res = cli.invoke(app, ["run", *kind, "--variants", "real", "--eps", "0", "--jobs", "2"])
+    assert res.exit_code == 0, res.output
+    for profile in ("smoke", "smoke_critic_min"):  # resumes: a cell already evaluated is skipped
+        args = ["robustness", "--grid", "frozenlake", "--profile", profile, "--tracking-uri", uri]
+        res = cli.invoke(app, [*args, "--out", str(smoke_store / "rk"), "--jobs", "2"])
+        assert res.exit_code == 0, res.output
+    out = smoke_store / "kind"
+    res = cli.invoke(app, ["report", "kind", *kind, "--against", "smoke", "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    name = "kind_frozenlake_smoke_critic_min_vs_smoke"
+    got = pd.read_csv(out / f"{name}.csv")
+    assert len(got) == 8 and (out / f"{name}.provenance.json").exists()
+    assert got["n_seeds"].astype(str).eq("2").all() and got["paired"].all()
+    assert got["effect"].notna().all(), got[["claim", "note"]]
+    adv = pd.read_csv(out / f"{name}_adversary.csv")
+    sampled = adv[(adv.metric == "sampled") & adv.label.str.startswith("smoke_critic_min")]
+    assert (sampled["mean"] == 1.0).all() and len(sampled) == 2  # first and last 20
+
+    def early_auc(profile: str, variant: str) -> dict[int, float]:
+        c = store.client(uri)
+        exp = c.get_experiment_by_name(schema.experiment_name("frozenlake", profile))
+        out = {}
+        for r in store.search_cell_runs(c, exp.experiment_id):
+            tags = r.data.tags
+            if tags[schema.TAG_VARIANT] != variant or (
+                variant == "real" and float(tags[schema.TAG_EPS]) != 0
+            ):
+                continue
+            h = sorted(
+                (m.step, m.value) for m in c.get_metric_history(r.info.run_id, "eval/return")
+            )
+            k = max(2, math.ceil(0.25 * len(h)))  # the claims' early window: >= 2 points
+            out[int(tags[schema.TAG_SEED])] = sum(v for _, v in h[:k]) / k
+        return out
+
+    a, base, thesis = (
+        early_auc("smoke_critic_min", "real"),
+        early_auc("smoke", "mean"),
+        early_auc("smoke", "real"),
+    )
+    rows = got.set_index("id")
+    for ref, key in ((base, "baseline"), (thesis, "thesis")):
+        want = sum(a[s] - ref[s] for s in a) / len(a)
+        assert (
+            abs(rows.loc[f"frozenlake-smoke_critic_min-vs-smoke-{key}-early", "effect"] - want)
+            < 1e-9
+        )

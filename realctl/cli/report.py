@@ -62,6 +62,7 @@ COMMAND_ORDER = (
     "fig5",
     "adversary",
     "compare",
+    "kind",
     "summary",
     "claims",
     "aggregate",
@@ -694,3 +695,70 @@ def compare_cmd(
     typer.echo(cmp.markdown_table(res.results))
     for w in res.warnings:
         typer.secho(f"warning: {w}", err=True, fg=typer.colors.YELLOW)
+
+
+@app.command("kind")
+def kind_cmd(
+    against: Annotated[
+        str,
+        typer.Option(
+            "--against", help="The base profile: its baseline and thesis-kind REAL (e.g. paper)."
+        ),
+    ],
+    grid: GridOpt = "frozenlake",
+    profile: ProfileOpt = None,
+    eps: Annotated[float, typer.Option(help="The REAL instance tested.")] = 0.0,
+    resamples: ResamplesOpt = None,
+    rng_seed: RngSeedOpt = None,
+    early_fraction: EarlyOpt = None,
+    min_seeds: MinSeedsOpt = None,
+    out: OutOpt = None,
+    tracking_uri: TrackingOpt = None,
+    config: ConfigOpt = None,
+) -> None:
+    """An adversary kind against the thesis's: --profile's REAL (e.g. paper_critic_min) against
+    --against's baseline and REAL at the same eps, paired by seed.
+
+    The claims' superiority test on eval/return (early window and whole run) and on the
+    robustness results (worst case, mean over the sweep; after `realctl robustness` on both
+    profiles), and both adversaries' worst-member rates. Writes
+    <out>/kind_<grid>_<profile>_vs_<against>.csv, ..._adversary.csv and provenance (default
+    figures/compare); docs/studies/adversary-kinds.md.
+    """
+    from realctl.grid import GridError, load
+    from realctl.report import collect as col
+    from realctl.report import figures, kinds
+    from realctl.version import code_version
+
+    if profile is None:
+        raise fail("--profile: name the kind's profile, e.g. --profile paper_critic_min")
+    settings = _settings(resamples, rng_seed, early_fraction, None, min_seeds)
+    try:
+        exps = load(config)
+    except GridError as err:
+        raise fail(str(err)) from None
+    uri = resolve_tracking_uri(tracking_uri)
+    try:
+        col.check_store(uri)
+        res = kinds.run_kind_test(
+            uri,
+            exps,
+            grid,
+            profile,
+            against,
+            out or Path("figures") / "compare",
+            eps=eps,
+            settings=settings,
+            report_version=code_version(),
+        )
+    except GridError as err:
+        raise fail(str(err)) from None
+    except read_errors() as exc:
+        raise fail(error_line(exc, uri, (grid,), profile)) from None
+    typer.echo(kinds.markdown_table(res.results))
+    typer.echo("")
+    typer.echo(figures.adversary_summary_markdown(res.adversary))
+    for w in res.warnings:
+        typer.secho(f"warning: {w}", err=True, fg=typer.colors.YELLOW)
+    for path in res.paths:
+        typer.echo(f"wrote {path}")

@@ -341,7 +341,12 @@ def latest_profile(tracking_uri: str, grid: str) -> str | None:
 
 def stored_profiles(tracking_uri: str, grids: Iterable[str] | None = None) -> set[str]:
     """The profiles that have a ``"<grid>/<profile>"`` experiment for any of ``grids`` (None:
-    any grid); for the hint after "no runs" at the default profile."""
+    any grid); for the hint after "no runs" at the default profile. A store that is not there
+    (`check_store`'s test) holds none: opening it would create it."""
+    try:
+        check_store(tracking_uri)
+    except NoRunsError:
+        return set()
     client = store.client(tracking_uri)
     wanted = None if grids is None else set(grids)
     out = set()

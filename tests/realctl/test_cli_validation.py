@@ -353,3 +353,24 @@ def test_help_shows_no_type_beside_a_flag():
         out = runner.invoke(app, args, terminal_width=120).output
         assert "<bool>" not in out and "--help" in out, args
     assert "<int>" in runner.invoke(app, ["run", "--help"], terminal_width=120).output
+
+
+READING_COMMANDS = [
+    ["report", "fig2"],
+    ["report", "claims"],
+    ["report", "compare", "--grid", "cartpole", "--profile", "a", "--against", "b"],
+    ["report", "kind", "--grid", "cartpole", "--profile", "paper_critic_min", "--against", "paper"],
+    ["report", "adversary", "--grid", "cartpole"],
+    ["robustness", "--grid", "cartpole"],
+]
+
+
+@pytest.mark.parametrize("args", READING_COMMANDS, ids=[" ".join(a[:2]) for a in READING_COMMANDS])
+def test_a_reading_command_on_a_missing_store_fails_in_one_line_and_creates_nothing(tmp_path, args):
+    # the "no runs" hint looked the profile up in the store, and opening it created it
+    res = cli.invoke(
+        app, [*args, "--tracking-uri", uri_for(tmp_path), "--out", str(tmp_path / "o")]
+    )
+    assert res.exit_code == 2, res.output
+    assert "no MLflow store at" in res.output and "Traceback" not in res.output
+    assert not (tmp_path / "mlflow.db").exists()
