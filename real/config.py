@@ -12,6 +12,8 @@ import typing
 from dataclasses import dataclass, field, fields
 from typing import Literal
 
+from real import env_registry
+
 Variant = Literal["real", "mean"]
 VARIANTS: tuple[str, ...] = ("real", "mean")
 # How a model fit orders its rows: a fresh permutation every epoch, or one per fit (the authors').
@@ -234,14 +236,9 @@ class FrozenLakeConfig:
         return "frozenlake"
 
 
-# The envs of the continuous-state loop (real/continuous.py): the thesis's two, then gymnasium's
-# MuJoCo InvertedPendulum-v5 and InvertedDoublePendulum-v5 (real/mujoco_envs.py).
-CONTINUOUS_ENVS: tuple[str, ...] = (
-    "cartpole",
-    "pendulum",
-    "inverted_pendulum",
-    "inverted_double_pendulum",
-)
+# The envs of the continuous-state loop (real/continuous.py), from the env registry: the
+# thesis's two, then gymnasium's MuJoCo InvertedPendulum-v5 and InvertedDoublePendulum-v5.
+CONTINUOUS_ENVS: tuple[str, ...] = env_registry.continuous_names()
 
 
 @dataclass(frozen=True)
@@ -249,9 +246,7 @@ class ContinuousConfig:
     """One cell of a continuous-state env (CONTINUOUS_ENVS; thesis Table 2). Step unit:
     iterations."""
 
-    env: Literal["cartpole", "pendulum", "inverted_pendulum", "inverted_double_pendulum"] = (
-        "cartpole"
-    )
+    env: str = "cartpole"  # a continuous env of real.env_registry
     variant: Variant = "real"
     eps: float = 0.0
     n_members: int = 3
@@ -350,10 +345,9 @@ class ContinuousConfig:
 
     def __post_init__(self) -> None:
         _check_common(self)
-        if self.env not in CONTINUOUS_ENVS:
-            raise ConfigError(
-                "env", f"must be one of {', '.join(CONTINUOUS_ENVS)}, got {self.env!r}"
-            )
+        names = env_registry.continuous_names()  # read now: a registered env counts
+        if self.env not in names:
+            raise ConfigError("env", f"must be one of {', '.join(names)}, got {self.env!r}")
         if self.precision not in PRECISIONS:
             raise ConfigError(
                 "precision", f"must be one of {', '.join(PRECISIONS)}, got {self.precision!r}"
@@ -390,69 +384,23 @@ class ContinuousConfig:
 CellConfig = FrozenLakeConfig | ContinuousConfig
 
 
+def config_class(env: str) -> type:
+    """The config class of a registered env: its family's (a ValueError for an unknown env)."""
+    return FrozenLakeConfig if env_registry.get(env).tabular else ContinuousConfig
+
+
 ENVS: tuple[str, ...] = ("frozenlake", *CONTINUOUS_ENVS)
 
 
 # ------------------------------------------------------------------------ robustness sweeps
 
-# Physical parameters a sweep may vary, per env, by gymnasium's own attribute names (the
-# FrozenLake-v1 constructor's `success_rate`; CartPoleEnv's and PendulumEnv's attributes); the
-# MuJoCo tasks' by multipliers of their XML's values (real/mujoco_envs.py: pole and cart mass,
-# joint damping).
-_MUJOCO_PARAMS = ("pole_mass", "cart_mass", "damping")
+# Physical parameters a sweep may vary, per env, and each env's default sweep (issue 13): the
+# env registry's (`Env.robust_params`, `Env.robust_sweep`), by the true env's own names.
 ROBUST_PARAMS: dict[str, tuple[str, ...]] = {
-    "frozenlake": ("success_rate",),
-    "cartpole": ("gravity", "masscart", "masspole", "length", "force_mag", "tau"),
-    "pendulum": ("g", "m", "l", "dt", "max_speed", "max_torque"),
-    "inverted_pendulum": _MUJOCO_PARAMS,
-    "inverted_double_pendulum": _MUJOCO_PARAMS,
-}
-
-
-def _steps(lo: float, hi: float, n: int) -> tuple[float, ...]:
-    return tuple(round(lo + (hi - lo) * i / (n - 1), 10) for i in range(n))
-
-
-# The defaults follow issue 13: FrozenLake's success_rate from gymnasium's default 1/3 to no
-# slip; CartPole over the "extreme" ranges of Packer et al. 2018 (length [0.05, 1.0], masspole
-# [0.01, 1.0], force_mag [1, 20]); Pendulum m and l over [0.5, 1.5], g over [5, 15]. Every list
-# holds the nominal value, so a 1-D curve passes through the training point. The MuJoCo tasks:
-# each multiplier over 0.25x..4x in 9 geometric steps (wider than RRLS's and RARL's 0.5x..2x
-# on both sides), and the 2-D grid pole mass x joint damping (the "mass x friction" heatmap:
-# the models have no contacts, so joint damping is the friction that acts).
-_GEOM = (0.25, 0.354, 0.5, 0.707, 1.0, 1.414, 2.0, 2.828, 4.0)
-_MUJOCO_SWEEP: dict[str, object] = {
-    "sweep": (("pole_mass", _GEOM), ("cart_mass", _GEOM), ("damping", _GEOM)),
-    "grid2d": ("pole_mass", "damping"),
-    "claim_eps": 0.0,
-    "episodes": 20,
+    n: e.robust_params for n, e in env_registry.ENVS.items() if e.robust_params
 }
 ROBUST_DEFAULTS: dict[str, dict[str, object]] = {
-    "frozenlake": {
-        "sweep": (("success_rate", (1 / 3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0)),),
-        "grid2d": (),
-        "claim_eps": 0.3,
-    },
-    "cartpole": {
-        "sweep": (
-            ("length", (0.05, 0.15, 0.25, 0.375, 0.5, 0.625, 0.75, 0.875, 1.0)),
-            ("masspole", (0.01, 0.025, 0.05, 0.1, 0.2, 0.35, 0.5, 0.75, 1.0)),
-            ("force_mag", (1.0, 3.0, 5.0, 7.5, 10.0, 12.5, 15.0, 17.5, 20.0)),
-        ),
-        "grid2d": ("length", "masspole"),
-        "claim_eps": 0.0,
-    },
-    "pendulum": {
-        "sweep": (
-            ("m", _steps(0.5, 1.5, 9)),
-            ("l", _steps(0.5, 1.5, 9)),
-            ("g", _steps(5.0, 15.0, 9)),
-        ),
-        "grid2d": ("m", "l"),
-        "claim_eps": 0.0,
-    },
-    "inverted_pendulum": _MUJOCO_SWEEP,
-    "inverted_double_pendulum": _MUJOCO_SWEEP,
+    n: dict(e.robust_sweep) for n, e in env_registry.ENVS.items() if e.robust_sweep
 }
 
 
@@ -476,9 +424,10 @@ class RobustnessConfig:
     claim_eps: float = 0.0
 
     def __post_init__(self) -> None:
-        if self.env not in ROBUST_PARAMS:
-            raise ConfigError("env", f"must be one of {', '.join(ROBUST_PARAMS)}, got {self.env!r}")
-        allowed = ROBUST_PARAMS[self.env]
+        swept = [n for n, e in env_registry.ENVS.items() if e.robust_params]
+        if self.env not in swept:
+            raise ConfigError("env", f"must be one of {', '.join(swept)}, got {self.env!r}")
+        allowed = env_registry.ENVS[self.env].robust_params
         if not self.sweep:
             raise ConfigError("sweep", "must name at least one parameter")
         for name, values in self.sweep:
@@ -521,7 +470,8 @@ class RobustnessConfig:
 
 
 def default_robustness(env: str) -> RobustnessConfig:
-    """The issue-13 sweep of an env (frozenlake, cartpole, pendulum)."""
-    if env not in ROBUST_DEFAULTS:
+    """The env's default sweep (the registry's `Env.robust_sweep`)."""
+    entry = env_registry.ENVS.get(env)
+    if entry is None or not entry.robust_sweep:
         raise ConfigError("env", f"no robustness sweep for env {env!r}")
-    return RobustnessConfig(env=env, **ROBUST_DEFAULTS[env])  # type: ignore[arg-type]
+    return RobustnessConfig(env=env, **entry.robust_sweep)  # type: ignore[arg-type]

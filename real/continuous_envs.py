@@ -1,7 +1,9 @@
 """The continuous-state envs: specs, known termination, reset sampling, batched evaluation.
 
-CartPole-v1 and Pendulum-v1 here; gymnasium's MuJoCo InvertedPendulum-v5 and
-InvertedDoublePendulum-v5 dispatch to `real.mujoco_envs` (same functions, same shapes).
+Each env is an object implementing `ContinuousEnv`, named by its entry in `real.env_registry`
+(``dynamics = "module:attribute"``) and imported on first use: `CARTPOLE` and `PENDULUM` here,
+gymnasium's MuJoCo InvertedPendulum-v5 and InvertedDoublePendulum-v5 in `real.mujoco_envs`.
+The functions below take the env's name and call its object, so callers never branch on it.
 
 Everything here that the imagination loop uses is a batched torch function, so no step of an
 imagined rollout touches Python per sample. The true-env evaluation is batched too: gymnasium's
@@ -11,15 +13,17 @@ re-implementation of gymnasium's dynamics, checked against gymnasium in the test
 
 from __future__ import annotations
 
+import importlib
 import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
+from typing import Protocol
 
 import gymnasium as gym
 import numpy as np
 import torch
 
-from real import mujoco_envs as mj
+from real import env_registry
 
 # gymnasium's CartPole constants (classic_control/cartpole.py).
 CP_GRAVITY, CP_MASSCART, CP_MASSPOLE, CP_LENGTH = 9.8, 1.0, 0.1, 0.5
@@ -70,30 +74,85 @@ class EnvSpec:
         return self.n_actions is not None
 
 
-SPECS: dict[str, EnvSpec] = {
-    "cartpole": EnvSpec("cartpole", "CartPole-v1", 4, 1, 2, 500, 0.0, 1.0),
-    "pendulum": EnvSpec("pendulum", "Pendulum-v1", 3, 1, None, 200, -PD_MAX_TORQUE, PD_MAX_TORQUE),
-    # gymnasium's MuJoCo tasks: 1000-step time limit, one actuator (the cart's motor).
-    "inverted_pendulum": EnvSpec(
-        "inverted_pendulum", "InvertedPendulum-v5", 4, 1, None, 1000, -3.0, 3.0
-    ),
-    "inverted_double_pendulum": EnvSpec(
-        "inverted_double_pendulum", "InvertedDoublePendulum-v5", 9, 1, None, 1000, -1.0, 1.0
-    ),
-}
+ActFn = Callable[[torch.Tensor], torch.Tensor]
+"""obs (B, obs_dim) float32 on the policy's device -> raw sampled action (B,) or (B, 1)."""
+
+
+class ContinuousEnv(Protocol):
+    """What the continuous loop, its evaluation and the robustness pass need of one env.
+
+    Shapes: observations (B, obs_dim) float32 (torch, the imagination side); true-env start
+    states (B, state_dim) float64 (numpy, whatever the env's own state is); ``params``: the
+    env's physical parameters by the names of its registry entry's ``robust_params``, each a
+    (B,) array or a scalar (missing ones nominal).
+    """
+
+    spec: EnvSpec
+
+    def make(self) -> gym.Env:
+        """A single gymnasium env with its time limit, for collecting real transitions."""
+        ...
+
+    def termination(self, next_obs: torch.Tensor) -> torch.Tensor:
+        """Known termination on predicted observations: (B, obs_dim) -> (B,) bool."""
+        ...
+
+    def sample_reset(self, n: int, generator: torch.Generator) -> torch.Tensor:
+        """n start observations from the env's reset distribution -> (n, obs_dim), CPU."""
+        ...
+
+    def nominal_params(self) -> dict[str, float]:
+        """The physical parameters at their defaults."""
+        ...
+
+    def reset_states(self, n: int, rng: np.random.Generator) -> np.ndarray:
+        """n true-env start states (n, state_dim) float64 from the reset distribution."""
+        ...
+
+    def rollout_returns(
+        self,
+        act: ActFn,
+        init: np.ndarray,
+        params: Mapping[str, np.ndarray | float] | None,
+        device: torch.device | str,
+    ) -> np.ndarray:
+        """Undiscounted return of one true-env episode per row of ``init`` -> (B,) float64."""
+        ...
+
+    def evaluate(
+        self, act: ActFn, episodes: int, seed: int, device: torch.device | str
+    ) -> np.ndarray:
+        """``episodes`` episodes on the true env at nominal physics -> (episodes,) float64."""
+        ...
+
+
+_LOADED: dict[str, ContinuousEnv] = {}
+
+
+def dynamics(env: str) -> ContinuousEnv:
+    """The `ContinuousEnv` of a continuous env of the registry; an unknown env (or one of
+    another family) is a ValueError, never a silent Pendulum."""
+    impl = _LOADED.get(env)
+    if impl is None:
+        entry = env_registry.ENVS.get(env)
+        if entry is None or not entry.dynamics:
+            raise ValueError(f"unknown continuous env {env!r}")
+        module, _, attr = entry.dynamics.partition(":")
+        impl = getattr(importlib.import_module(module), attr)
+        if impl.spec.name != env:
+            raise ValueError(f"{entry.dynamics} implements {impl.spec.name!r}, not {env!r}")
+        _LOADED[env] = impl
+    return impl
 
 
 def spec(env: str) -> EnvSpec:
-    """The EnvSpec of a continuous env (a key of SPECS)."""
-    try:
-        return SPECS[env]
-    except KeyError:
-        raise ValueError(f"unknown continuous env {env!r}") from None
+    """The EnvSpec of a continuous env."""
+    return dynamics(env).spec
 
 
 def make_env(env: str) -> gym.Env:
     """A single gymnasium env (with its time limit) for collecting real transitions."""
-    return gym.make(spec(env).gym_id)
+    return dynamics(env).make()
 
 
 def to_env_action(env: str, raw: torch.Tensor) -> torch.Tensor:
@@ -126,12 +185,7 @@ def termination(env: str, next_obs: torch.Tensor) -> torch.Tensor:
     CartPole: |x| > 2.4 or |theta| > 12 degrees (gymnasium's test). Pendulum: never (its
     episodes end only at the 200-step time limit). MuJoCo tasks: `real.mujoco_envs.termination`.
     """
-    spec(env)  # an unknown env is an error, never a silent Pendulum
-    if mj.is_mujoco(env):
-        return mj.termination(env, next_obs)
-    if env == "cartpole":
-        return (next_obs[:, 0].abs() > CP_X_LIMIT) | (next_obs[:, 2].abs() > CP_THETA_LIMIT)
-    return torch.zeros(next_obs.shape[0], dtype=torch.bool, device=next_obs.device)
+    return dynamics(env).termination(next_obs)
 
 
 def sample_reset(
@@ -143,16 +197,7 @@ def sample_reset(
     [-pi, pi], theta_dot in [-1, 1], observed as (cos theta, sin theta, theta_dot). MuJoCo
     tasks: `real.mujoco_envs.sample_reset`.
     """
-    spec(env)  # an unknown env is an error, never a silent Pendulum
-    if mj.is_mujoco(env):
-        return mj.sample_reset(env, n, generator).to(device)
-    if env == "cartpole":
-        s = (torch.rand(n, 4, generator=generator) * 2 - 1) * 0.05
-    else:
-        u = torch.rand(n, 2, generator=generator) * 2 - 1
-        th, thdot = u[:, 0] * math.pi, u[:, 1]
-        s = torch.stack([torch.cos(th), torch.sin(th), thdot], dim=1)
-    return s.to(device)
+    return dynamics(env).sample_reset(n, generator).to(device)
 
 
 def cartpole_step(state: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
@@ -239,33 +284,19 @@ def pendulum_obs_np(th: np.ndarray, thdot: np.ndarray) -> np.ndarray:
     return np.stack([np.cos(th), np.sin(th), thdot], axis=1).astype(np.float32)
 
 
-ActFn = Callable[[torch.Tensor], torch.Tensor]
-"""obs (B, obs_dim) float32 on the policy's device -> raw sampled action (B,) or (B, 1)."""
-
-
 def nominal_params(env: str) -> dict[str, float]:
     """gymnasium's default physical parameters of an env, by attribute name (CartPole,
     Pendulum) or the MuJoCo tasks' multipliers of their XML values (all 1.0)."""
-    spec(env)  # an unknown env is an error, never a silent Pendulum
-    if mj.is_mujoco(env):
-        return dict(mj.NOMINAL)
-    return dict(CP_NOMINAL if env == "cartpole" else PD_NOMINAL)
+    return dynamics(env).nominal_params()
 
 
 def reset_states(env: str, n: int, rng: np.random.Generator) -> np.ndarray:
     """n start states from the env's reset distribution, float64: CartPole (n, 4) uniform in
     [-0.05, 0.05]; Pendulum (n, 2) = (theta uniform in [-pi, pi], theta_dot in [-1, 1]);
     MuJoCo tasks (n, nq + nv) = (qpos, qvel) (`real.mujoco_envs.reset_states`)."""
-    spec(env)  # an unknown env is an error, never a silent Pendulum
-    if mj.is_mujoco(env):
-        return mj.reset_states(env, n, rng)
-    if env == "cartpole":
-        return rng.uniform(-0.05, 0.05, size=(n, 4))
-    th = rng.uniform(-np.pi, np.pi, size=n)
-    return np.stack([th, rng.uniform(-1.0, 1.0, size=n)], axis=1)
+    return dynamics(env).reset_states(n, rng)
 
 
-@torch.no_grad()
 def rollout_returns(
     env: str,
     act: ActFn,
@@ -273,7 +304,7 @@ def rollout_returns(
     params: Mapping[str, np.ndarray | float] | None = None,
     device: torch.device | str = "cpu",
 ) -> np.ndarray:
-    """Undiscounted returns of one episode per row, stepping the numpy dynamics in one batch.
+    """Undiscounted returns of one episode per row, stepping the true dynamics in one batch.
 
     init: (B, 4) CartPole states or (B, 2) Pendulum (theta, theta_dot), float64; params: the
     physical parameters per row (see `cartpole_step_np` / `pendulum_step_np`). CartPole: reward
@@ -281,33 +312,9 @@ def rollout_returns(
     MuJoCo tasks: (B, nq + nv) (qpos, qvel) and multipliers (`real.mujoco_envs`), 1000 steps.
     Returns (B,) float64.
     """
-    sp = spec(env)
-    if mj.is_mujoco(env):
-        return mj.rollout_returns(env, act, init, sp.time_limit, params, device)
-    n = init.shape[0]
-    returns = np.zeros(n, dtype=np.float64)
-    if env == "cartpole":
-        state = np.array(init, dtype=np.float64)
-        alive = np.ones(n, dtype=bool)
-        for _ in range(sp.time_limit):
-            obs = torch.as_tensor(state.astype(np.float32), device=device)
-            a = act(obs).reshape(-1).cpu().numpy().astype(np.int64)
-            state, term = cartpole_step_np(state, a, params)
-            returns += alive
-            alive &= ~term
-            if not alive.any():
-                break
-        return returns
-    th, thdot = np.array(init[:, 0], dtype=np.float64), np.array(init[:, 1], dtype=np.float64)
-    for _ in range(sp.time_limit):
-        obs = torch.as_tensor(pendulum_obs_np(th, thdot), device=device)
-        u = act(obs).reshape(-1).cpu().numpy().astype(np.float64)
-        th, thdot, r = pendulum_step_np(th, thdot, u, params)
-        returns += r
-    return returns
+    return dynamics(env).rollout_returns(act, init, params, device)
 
 
-@torch.no_grad()
 def evaluate(
     env: str,
     act: ActFn,
@@ -322,17 +329,66 @@ def evaluate(
     (one episode per sub-env; steps after a sub-env's first episode ends are ignored);
     Pendulum uses `pendulum_step_np` with gymnasium's reset distribution for 200 steps; the
     MuJoCo tasks `real.mujoco_envs.MujocoBatch` from gymnasium's reset distribution.
-    With `params` (gymnasium attribute -> (episodes,) array or scalar) both envs step the numpy
-    dynamics (`rollout_returns`) with those physical parameters per episode.
+    With `params` (physical parameter -> (episodes,) array or scalar) every env steps its own
+    batched dynamics (`rollout_returns`) with those parameters per episode.
     """
-    sp = spec(env)
-    returns = np.zeros(episodes, dtype=np.float64)
-    if params is not None or mj.is_mujoco(env):
-        init = reset_states(env, episodes, np.random.default_rng(seed))
-        return rollout_returns(env, act, init, params, device)
-    if env == "cartpole":
+    impl = dynamics(env)
+    if params is not None:
+        init = impl.reset_states(episodes, np.random.default_rng(seed))
+        return impl.rollout_returns(act, init, params, device)
+    return impl.evaluate(act, episodes, seed, device)
+
+
+# ----------------------------------------------------------------------- the two thesis envs
+
+
+@dataclass(frozen=True)
+class _Gym:
+    """A `ContinuousEnv` whose real transitions come from gymnasium's env of `spec.gym_id`."""
+
+    spec: EnvSpec
+
+    def make(self) -> gym.Env:
+        return gym.make(self.spec.gym_id)
+
+
+class CartPoleEnv(_Gym):
+    """CartPole-v1 (`ContinuousEnv`): gymnasium's physics and termination, its native vector
+    env for the nominal evaluation, `cartpole_step_np` for shifted physics."""
+
+    def termination(self, next_obs: torch.Tensor) -> torch.Tensor:
+        return (next_obs[:, 0].abs() > CP_X_LIMIT) | (next_obs[:, 2].abs() > CP_THETA_LIMIT)
+
+    def sample_reset(self, n: int, generator: torch.Generator) -> torch.Tensor:
+        return (torch.rand(n, 4, generator=generator) * 2 - 1) * 0.05
+
+    def nominal_params(self) -> dict[str, float]:
+        return dict(CP_NOMINAL)
+
+    def reset_states(self, n: int, rng: np.random.Generator) -> np.ndarray:
+        return rng.uniform(-0.05, 0.05, size=(n, 4))
+
+    @torch.no_grad()
+    def rollout_returns(self, act, init, params=None, device="cpu") -> np.ndarray:
+        n = init.shape[0]
+        returns = np.zeros(n, dtype=np.float64)
+        state = np.array(init, dtype=np.float64)
+        alive = np.ones(n, dtype=bool)
+        for _ in range(self.spec.time_limit):
+            obs = torch.as_tensor(state.astype(np.float32), device=device)
+            a = act(obs).reshape(-1).cpu().numpy().astype(np.int64)
+            state, term = cartpole_step_np(state, a, params)
+            returns += alive
+            alive &= ~term
+            if not alive.any():
+                break
+        return returns
+
+    @torch.no_grad()
+    def evaluate(self, act, episodes, seed, device="cpu") -> np.ndarray:
+        returns = np.zeros(episodes, dtype=np.float64)
         venv = gym.make_vec(
-            "CartPole-v1", num_envs=episodes, vectorization_mode="vector_entry_point"
+            self.spec.gym_id, num_envs=episodes, vectorization_mode="vector_entry_point"
         )
         try:
             obs, _ = venv.reset(seed=seed)
@@ -351,16 +407,49 @@ def evaluate(
         finally:
             venv.close()
         return returns
-    rng = np.random.default_rng(seed)
-    th = rng.uniform(-np.pi, np.pi, size=episodes)
-    thdot = rng.uniform(-1.0, 1.0, size=episodes)
-    for _ in range(sp.time_limit):
-        u = (
-            act(torch.as_tensor(pendulum_obs_np(th, thdot), device=device))
-            .reshape(-1)
-            .cpu()
-            .numpy()
-        )
-        th, thdot, r = pendulum_step_np(th, thdot, u.astype(np.float64))
-        returns += r
-    return returns
+
+
+class PendulumEnv(_Gym):
+    """Pendulum-v1 (`ContinuousEnv`): no termination (the 200-step limit ends an episode);
+    `pendulum_step_np`, gymnasium's dynamics in numpy, for every true-env rollout (gymnasium has
+    no native vector Pendulum). A true-env state is (theta, theta_dot)."""
+
+    def termination(self, next_obs: torch.Tensor) -> torch.Tensor:
+        return torch.zeros(next_obs.shape[0], dtype=torch.bool, device=next_obs.device)
+
+    def sample_reset(self, n: int, generator: torch.Generator) -> torch.Tensor:
+        u = torch.rand(n, 2, generator=generator) * 2 - 1
+        th, thdot = u[:, 0] * math.pi, u[:, 1]
+        return torch.stack([torch.cos(th), torch.sin(th), thdot], dim=1)
+
+    def nominal_params(self) -> dict[str, float]:
+        return dict(PD_NOMINAL)
+
+    def reset_states(self, n: int, rng: np.random.Generator) -> np.ndarray:
+        th = rng.uniform(-np.pi, np.pi, size=n)
+        return np.stack([th, rng.uniform(-1.0, 1.0, size=n)], axis=1)
+
+    @torch.no_grad()
+    def rollout_returns(self, act, init, params=None, device="cpu") -> np.ndarray:
+        returns = np.zeros(init.shape[0], dtype=np.float64)
+        th, thdot = np.array(init[:, 0], dtype=np.float64), np.array(init[:, 1], dtype=np.float64)
+        for _ in range(self.spec.time_limit):
+            obs = torch.as_tensor(pendulum_obs_np(th, thdot), device=device)
+            u = act(obs).reshape(-1).cpu().numpy().astype(np.float64)
+            th, thdot, r = pendulum_step_np(th, thdot, u, params)
+            returns += r
+        return returns
+
+    @torch.no_grad()
+    def evaluate(self, act, episodes, seed, device="cpu") -> np.ndarray:
+        # gymnasium's reset distribution drawn as (theta, theta_dot) in that order, as before
+        rng = np.random.default_rng(seed)
+        th = rng.uniform(-np.pi, np.pi, size=episodes)
+        thdot = rng.uniform(-1.0, 1.0, size=episodes)
+        return self.rollout_returns(act, np.stack([th, thdot], axis=1), None, device)
+
+
+CARTPOLE = CartPoleEnv(EnvSpec("cartpole", "CartPole-v1", 4, 1, 2, 500, 0.0, 1.0))
+PENDULUM = PendulumEnv(
+    EnvSpec("pendulum", "Pendulum-v1", 3, 1, None, 200, -PD_MAX_TORQUE, PD_MAX_TORQUE)
+)

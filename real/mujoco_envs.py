@@ -19,12 +19,15 @@ from __future__ import annotations
 
 import math
 import os
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from dataclasses import dataclass
 
+import gymnasium as gym
 import mujoco
 import numpy as np
 import torch
+
+from real.continuous_envs import ActFn, EnvSpec
 
 # InvertedPendulum-v5 terminates when the hinge angle leaves [-0.2, 0.2] rad (or the state
 # is not finite); InvertedDoublePendulum-v5 when the tip's height drops to 1 (upright: 1.2).
@@ -276,7 +279,6 @@ class MujocoBatch:
         return obs, IDP_HEALTHY_REWARD * (~term) - dist - vel, term
 
 
-ActFn = Callable[[torch.Tensor], torch.Tensor]
 _POOL: dict[str, list[mujoco.MjData]] = {}
 
 
@@ -321,3 +323,45 @@ def tip_height(qpos: np.ndarray) -> float:
     link lengths: the value `termination` tests (used by the tests)."""
     th1, th2 = qpos[1], qpos[2]
     return IDP_POLE_LENGTH * (math.cos(th1) + math.cos(th1 + th2))
+
+
+# ----------------------------------------------------------------- the registry's objects
+
+
+@dataclass(frozen=True)
+class MujocoEnv:
+    """A gymnasium MuJoCo task as a `real.continuous_envs.ContinuousEnv`: this module's
+    termination, resets and `MujocoBatch` rollouts (nominal or with scaled physics)."""
+
+    spec: EnvSpec
+
+    def make(self) -> gym.Env:
+        return gym.make(self.spec.gym_id)
+
+    def termination(self, next_obs: torch.Tensor) -> torch.Tensor:
+        return termination(self.spec.name, next_obs)
+
+    def sample_reset(self, n: int, generator: torch.Generator) -> torch.Tensor:
+        return sample_reset(self.spec.name, n, generator)
+
+    def nominal_params(self) -> dict[str, float]:
+        return dict(NOMINAL)
+
+    def reset_states(self, n: int, rng: np.random.Generator) -> np.ndarray:
+        return reset_states(self.spec.name, n, rng)
+
+    def rollout_returns(self, act, init, params=None, device="cpu") -> np.ndarray:
+        return rollout_returns(self.spec.name, act, init, self.spec.time_limit, params, device)
+
+    def evaluate(self, act, episodes, seed, device="cpu") -> np.ndarray:
+        init = self.reset_states(episodes, np.random.default_rng(seed))
+        return self.rollout_returns(act, init, None, device)
+
+
+# gymnasium's MuJoCo tasks: 1000-step time limit, one actuator (the cart's motor).
+INVERTED_PENDULUM = MujocoEnv(
+    EnvSpec("inverted_pendulum", "InvertedPendulum-v5", 4, 1, None, 1000, -3.0, 3.0)
+)
+INVERTED_DOUBLE_PENDULUM = MujocoEnv(
+    EnvSpec("inverted_double_pendulum", "InvertedDoublePendulum-v5", 9, 1, None, 1000, -1.0, 1.0)
+)

@@ -30,10 +30,10 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
+from real import env_registry
 from real.config import ContinuousConfig, FrozenLakeConfig, RobustnessConfig
 from real.continuous_envs import nominal_params, reset_states, rollout_returns, spec
 from real.envs import frozenlake_facts, frozenlake_true_probs
-from real.mujoco_envs import is_mujoco
 from real.planners.ppo import Policy
 
 # ------------------------------------------------------------------- exact (FrozenLake)
@@ -303,7 +303,7 @@ def continuous_robustness(
     seeded from rcfg.seed and restarted per batch, so results do not depend on the chunking.
     """
     if chunk is None:
-        chunk = 4_000 if is_mujoco(env) else 20_000
+        chunk = 4_000 if env_registry.get(env).mujoco else 20_000
     pts = sweep_points(rcfg, nominal_params(env))
     per = max(1, chunk // rcfg.episodes)
     out = []

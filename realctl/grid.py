@@ -30,6 +30,7 @@ from real.config import (
     ContinuousConfig,
     FrozenLakeConfig,
     RobustnessConfig,
+    config_class,
     neutral_values,
 )
 from realctl.probe import ProbeConfig
@@ -39,7 +40,7 @@ CELL_SCHEMA = 1  # bump when a change makes old finished runs incomparable
 
 # The env registry's envs and the test suite's probe cell kind.
 CONFIG_CLASSES: dict[str, type] = {
-    **{name: env.config_class for name, env in env_registry.ENVS.items()},
+    **{name: config_class(name) for name in env_registry.ENVS},
     "probe": ProbeConfig,
 }
 # The envs a user may name (the probe is the test suite's own cell kind: accepted, not offered).

@@ -728,6 +728,7 @@ def kind_cmd(
     from realctl.grid import GridError, load
     from realctl.report import collect as col
     from realctl.report import figures, kinds
+    from realctl.robustness import load_results
     from realctl.version import code_version
 
     if profile is None:
@@ -735,14 +736,17 @@ def kind_cmd(
     settings = _settings(resamples, rng_seed, early_fraction, None, min_seeds)
     try:
         exps = load(config)
+        sweeps = [exps.robustness(grid, p) for p in (profile, against)]
     except GridError as err:
         raise fail(str(err)) from None
     uri = resolve_tracking_uri(tracking_uri)
     try:
         col.check_store(uri)
+        pairs = zip((profile, against), sweeps, strict=True)
+        rob = tuple(load_results(uri, grid, p, s) for p, s in pairs)
         res = kinds.run_kind_test(
             uri,
-            exps,
+            rob,
             grid,
             profile,
             against,

@@ -31,6 +31,7 @@ import pandas as pd
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
+from real import env_registry
 from realctl.report.collect import curve_sweep, curves_in, select_curve
 from realctl.report.figures import FigureResult, env_family
 from realctl.report.plots import curve_color, curve_label, style_ax
@@ -45,23 +46,14 @@ class ScoreRange:
     best: float
 
 
-# Random: realctl's evaluation protocol with uniformly random actions (env.action_space.sample),
-# measured with real.envs.make_frozenlake / real.continuous_envs.make_env; the value is the mean
-# over the episodes named (seed 12345), its standard error beside it. Best: the highest return
-# the task allows. tests/realctl/test_aggregate.py measures the random policy again.
-# Keyed by `task_key` of the runs' env tag.
+# Per task, the env registry's `random_return` (realctl's evaluation protocol with uniformly
+# random actions, measured as real/env_registry.py says) and the upper end of its return range;
+# tests/realctl/test_aggregate.py measures the random policy again. Keyed by `task_key` of the
+# runs' env tag; a task without a measured random return is left out.
 SCORE_RANGES: dict[str, ScoreRange] = {
-    # The thesis's map, 100-step limit: 20,000 episodes, 0.0527 +- 0.0016 success.
-    "frozenlake": ScoreRange(random=0.0527, best=1.0),
-    # 5,000 episodes: 22.26 +- 0.17; the 500-step cap.
-    "cartpole": ScoreRange(random=22.26, best=500.0),
-    # 1,000 episodes of 200 steps: -1234.1 +- 9.1; a cost >= 0 every step, so at most 0.
-    "pendulum": ScoreRange(random=-1234.1, best=0.0),
-    # gymnasium's MuJoCo tasks, 1000-step limit. 5,000 episodes: 5.110 +- 0.051; 1 a step alive.
-    "invertedpendulum": ScoreRange(random=5.110, best=1000.0),
-    # 2,000 episodes: 47.16 +- 0.39. Best: 9.36 a step, the alive bonus 10 less the distance
-    # penalty (1.2 - 2)^2 = 0.64 of the upright tip (it can be no higher), for 1000 steps.
-    "inverteddoublependulum": ScoreRange(random=47.16, best=9360.0),
+    name.replace("_", ""): ScoreRange(random=e.random_return, best=e.return_bounds[1])
+    for name, e in env_registry.ENVS.items()
+    if e.random_return is not None and e.return_bounds[1] is not None
 }
 
 

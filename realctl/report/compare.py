@@ -9,7 +9,8 @@ with a percentile bootstrap: the ``1 - 2*alpha`` (default 90%) interval of the e
 ``(-margin, +margin)``: *equivalent* if inside, *different* if wholly outside, else *not
 shown*; and, as everywhere, no verdict with fewer than ``min_seeds`` seeds per side.
 
-The margin is in the metric's units and is stated a priori, per env (`DEFAULT_MARGINS`):
+The margin is in the metric's units and is stated a priori, per env (`DEFAULT_MARGINS`, the
+env registry's `margin`):
 CartPole +-25 return (5% of its 0-500 range); Pendulum +-50 return (5% of the ~1000 between a
 random policy, about -1200, and a solved one, about -200); FrozenLake +-0.05 success rate.
 """
@@ -38,7 +39,7 @@ from realctl.report.collect import Curve, curves_in, make_curve
 from realctl.report.plots import aggregate, curve_label, style_ax
 
 EQUIVALENT, DIFFERENT, NOT_SHOWN = "equivalent", "different", "not shown"
-DEFAULT_MARGINS = {"cartpole": 25.0, "pendulum": 50.0, "frozenlake": 0.05}
+DEFAULT_MARGINS = {n: e.margin for n, e in env_registry.ENVS.items() if e.margin is not None}
 COLUMNS = (
     "curve",
     "variant",

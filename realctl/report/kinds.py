@@ -44,6 +44,7 @@ from realctl.report.claims import (
 )
 from realctl.report.collect import Curve, select_curve
 from realctl.report.plots import curve_label
+from realctl.report.robustness import Results
 
 LEARNING_WINDOWS = ("early", "all")
 ROBUSTNESS_STATS = (("worst", "worst case"), ("mean", "mean over the sweep"))
@@ -200,7 +201,7 @@ def markdown_table(results: Sequence[Result]) -> str:
 
 def run_kind_test(
     tracking_uri: str,
-    exps,
+    robustness: tuple[Results, Results],
     grid: str,
     profile: str,
     against: str,
@@ -210,13 +211,13 @@ def run_kind_test(
     settings: Settings | None = None,
     report_version: str = "",
 ) -> KindOutput:
-    """Collect both profiles' FINISHED runs of ``grid`` (and their robustness results on the
-    grid's sweep), test, and write ``<out>/kind_<grid>_<profile>_vs_<against>.csv`` (the tests,
-    `claims.RESULT_COLUMNS`), ``..._adversary.csv`` (the adversary summaries) and the
-    provenance sidecar. Raises `NoRunsError` if a side has no runs."""
+    """Collect both profiles' FINISHED runs of ``grid``, test them and ``robustness`` (each
+    profile's `realctl.robustness.load_results` on the grid's sweep, A's then B's), and write
+    ``<out>/kind_<grid>_<profile>_vs_<against>.csv`` (the tests, `claims.RESULT_COLUMNS`),
+    ``..._adversary.csv`` (the adversary summaries) and the provenance sidecar. Raises
+    `NoRunsError` if a side has no runs."""
     from realctl.report import collect as col
     from realctl.report import figures, provenance
-    from realctl.robustness import load_results
 
     settings = settings or Settings()
     name = f"kind_{grid}_{profile}_vs_{against}"
@@ -226,21 +227,19 @@ def run_kind_test(
     results = learning_tests(
         kind, base, grid=grid, profile=profile, against=against, eps=eps, settings=settings
     )
-    rob = {
-        p: load_results(tracking_uri, grid, p, exps.robustness(grid, p)) for p in (profile, against)
-    }
-    if rob[profile].key != rob[against].key:
+    rob_a, rob_b = robustness
+    if rob_a.key != rob_b.key:
         raise col.ReportError(
             f"{profile} and {against} have different robustness sweeps of {grid} "
-            f"({rob[profile].key} vs {rob[against].key}): their results do not pair"
+            f"({rob_a.key} vs {rob_b.key}): their results do not pair"
         )
     results += robustness_tests(
-        rob[profile].runs,
-        rob[against].runs,
+        rob_a.runs,
+        rob_b.runs,
         grid=grid,
         profile=profile,
         against=against,
-        sweep=rob[profile].key,
+        sweep=rob_a.key,
         eps=eps,
         settings=settings,
     )
