@@ -292,6 +292,7 @@ class Experiments:
     # [robustness.<grid>] and [profiles.<p>.robustness.<grid>]: checked values, by key
     robust_base: dict[str, dict[str, Any]] = dataclasses.field(default_factory=dict)
     robust_profiles: dict[str, dict[str, dict[str, Any]]] = dataclasses.field(default_factory=dict)
+    bases: dict[str, str] = dataclasses.field(default_factory=dict)  # profile -> its `extends`
 
     def robustness(self, name: str, profile: str = "paper") -> RobustnessConfig:
         """The robustness sweep of grid `name` at `profile`: the env's defaults (issue 13),
@@ -512,7 +513,9 @@ def parse(raw: dict[str, Any], source: str = "experiments.toml") -> Experiments:
             raise GridError(source, f"{where}.params.{key}", "is not a field of any grid's config")
     for pname in own:
         profiles[pname] = _extended(pname, own, bases, robust_profiles, source)
-    exps = Experiments(source, grids, profiles, descriptions, robust_base, robust_profiles)
+    exps = Experiments(
+        source, grids, profiles, descriptions, robust_base, robust_profiles, dict(bases)
+    )
     # Expand every grid under every profile now, so a bad value anywhere fails before any run.
     for pname in profiles:
         for gname in grids:

@@ -84,6 +84,7 @@ def report_all(
     report_version: str | None = None,
     grids: Sequence[str] | None = None,
     beside: Sequence[str] = (),
+    kinds: Sequence[str] = (),
 ) -> AllOutcome:
     """Every figure with runs in the store, summary, claims and REPORT.md under ``out``.
 
@@ -120,6 +121,7 @@ def report_all(
             which = ", ".join(data) or "any grid"
             raise col.NoRunsError(f"--beside {other}: no FINISHED runs of {other!r} for {which}")
         beside_data[other] = found
+    plan = kinds_plan(tracking_uri, kinds, config)
     res = AllOutcome(out)
     for grid, why in missing.items():
         res.notes.append(f"{grid}: skipped ({why})")
@@ -185,6 +187,8 @@ def report_all(
         for other, found in beside_data.items()
     ]
 
+    kinds_md = _kinds_section(tracking_uri, plan, out, config, settings, report_version, res)
+
     description = _description(config, profile)
     grid_entries = [
         markdown.GridEntry(
@@ -218,11 +222,84 @@ def report_all(
         robustness=robust_md.markdown_section(robust),
         aggregate=aggregate_md,
         beside="\n\n".join(beside_md),
+        kinds=kinds_md,
     )
     report = out / "REPORT.md"
     report.write_text(text)
     res.written.append(report)
     return res
+
+
+def kinds_plan(
+    tracking_uri: str, kinds: Sequence[str], config: Path | None
+) -> list[tuple[str, str, str]]:
+    """(kind, base, grid) for each profile of ``kinds`` and every grid where it has FINISHED
+    runs, the base the profile it extends. Checked before anything is written: an unknown
+    profile, one that extends none, or one without runs is an error."""
+    from realctl.grid import load
+
+    if not kinds:
+        return []
+    exps = load(config)
+    plan = []
+    for kind in kinds:
+        against = kind_base(exps, kind)
+        found = [g for g in exps.grids if col.has_finished_runs(tracking_uri, g, kind)]
+        if not found:
+            raise col.NoRunsError(f"--kind {kind}: no FINISHED runs of {kind!r} on any grid")
+        plan += [(kind, against, g) for g in found]
+    return plan
+
+
+def _kinds_section(
+    tracking_uri: str,
+    plan: Sequence[tuple[str, str, str]],
+    out: Path,
+    config: Path | None,
+    settings: claims_mod.Settings,
+    report_version: str,
+    res: AllOutcome,
+) -> str:
+    """REPORT.md's section on adversary kinds: each (kind, base, grid) of `kinds_plan` tested by
+    `realctl.report.kinds`; its tables under ``out`` (``kind_<grid>_<kind>_vs_<base>*``)."""
+    from realctl.grid import load
+    from realctl.report import kinds as kinds_mod
+    from realctl.robustness import load_results
+
+    if not plan:
+        return ""
+    exps = load(config)
+    outputs = []
+    for kind, against, grid in plan:
+        rob = tuple(
+            load_results(tracking_uri, grid, p, exps.robustness(grid, p)) for p in (kind, against)
+        )
+        got = kinds_mod.run_kind_test(
+            tracking_uri,
+            rob,
+            grid,
+            kind,
+            against,
+            out,
+            settings=settings,
+            report_version=report_version,
+        )
+        res.written += got.paths
+        res.warnings += [f"kind {kind} ({grid}): {w}" for w in got.warnings]
+        outputs.append((kind, against, grid, got))
+    return kinds_mod.markdown_section(outputs)
+
+
+def kind_base(exps, kind: str) -> str:
+    """The profile an adversary kind's profile extends: the one its REAL is tested against."""
+    if kind not in exps.profiles:
+        raise GridError(exps.source, "--kind", f"unknown profile {kind!r}")
+    base = exps.bases.get(kind)
+    if base is None:
+        raise GridError(
+            exps.source, f"profiles.{kind}", "extends no profile: name the base with --against"
+        )
+    return base
 
 
 def _description(config: Path | None, profile: str) -> str:

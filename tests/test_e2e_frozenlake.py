@@ -307,7 +307,8 @@ def test_report_kind_tests_a_kind_against_its_base_profile(smoke_store):
         res = cli.invoke(app, [*args, "--out", str(smoke_store / "rk"), "--jobs", "2"])
         assert res.exit_code == 0, res.output
     out = smoke_store / "kind"
-    res = cli.invoke(app, ["report", "kind", *kind, "--against", "smoke", "--out", str(out)])
+    # --against defaults to the profile smoke_critic_min extends: smoke
+    res = cli.invoke(app, ["report", "kind", *kind, "--out", str(out)])
     assert res.exit_code == 0, res.output
     name = "kind_frozenlake_smoke_critic_min_vs_smoke"
     got = pd.read_csv(out / f"{name}.csv")
@@ -347,3 +348,15 @@ def test_report_kind_tests_a_kind_against_its_base_profile(smoke_store):
             abs(rows.loc[f"frozenlake-smoke_critic_min-vs-smoke-{key}-early", "effect"] - want)
             < 1e-9
         )
+
+    # report all --kind: the same tests in REPORT.md's section, from the same function
+    args = ["report", "all", "--profile", "smoke", "--grids", "frozenlake", "--tracking-uri", uri]
+    res = cli.invoke(app, [*args, "--kind", "smoke_critic_min", "--out", str(smoke_store / "ak")])
+    assert res.exit_code == 0, res.output
+    text = (smoke_store / "ak" / "REPORT.md").read_text()
+    assert (
+        "## Adversary kinds" in text
+        and "### frozenlake: `smoke_critic_min` against `smoke`" in text
+    )
+    again = pd.read_csv(smoke_store / "ak" / f"{name}.csv")
+    assert again["effect"].tolist() == got["effect"].tolist()

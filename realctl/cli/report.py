@@ -573,6 +573,16 @@ def all_(
             show_default=False,
         ),
     ] = None,
+    kind: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--kind",
+            help="An adversary kind's profile (repeatable, e.g. paper_critic_min): REPORT.md "
+            "gets its REAL tested against the profile it extends on every grid where it has "
+            "runs, as `report kind` does.",
+            show_default=False,
+        ),
+    ] = None,
 ) -> None:
     """Every figure (PNG + PDF + CSV) for the grids in the store, summary, claims, REPORT.md."""
     from realctl.grid import GridError
@@ -593,7 +603,10 @@ def all_(
             config=config,
             beside=tuple(beside or ()),
             grids=names,
+            kinds=tuple(kind or ()),
         )
+    except GridError as err:
+        raise fail(str(err)) from None
     except read_errors() as exc:
         raise fail(error_line(exc, uri, None, profile)) from None
     echo_all(res)
@@ -700,11 +713,14 @@ def compare_cmd(
 @app.command("kind")
 def kind_cmd(
     against: Annotated[
-        str,
+        str | None,
         typer.Option(
-            "--against", help="The base profile: its baseline and thesis-kind REAL (e.g. paper)."
+            "--against",
+            help="The base profile: its baseline and thesis-kind REAL (default: the profile "
+            "--profile extends, e.g. paper for paper_critic_min).",
+            show_default=False,
         ),
-    ],
+    ] = None,
     grid: GridOpt = "frozenlake",
     profile: ProfileOpt = None,
     eps: Annotated[float, typer.Option(help="The REAL instance tested.")] = 0.0,
@@ -728,6 +744,7 @@ def kind_cmd(
     from realctl.grid import GridError, load
     from realctl.report import collect as col
     from realctl.report import figures, kinds
+    from realctl.report_all import kind_base
     from realctl.robustness import load_results
     from realctl.version import code_version
 
@@ -736,6 +753,7 @@ def kind_cmd(
     settings = _settings(resamples, rng_seed, early_fraction, None, min_seeds)
     try:
         exps = load(config)
+        against = against or kind_base(exps, profile)
         sweeps = [exps.robustness(grid, p) for p in (profile, against)]
     except GridError as err:
         raise fail(str(err)) from None

@@ -249,6 +249,11 @@ def collect(
     return frame.reset_index(drop=True)
 
 
+def has_finished_runs(tracking_uri: str, grid: str, profile: str) -> bool:
+    """Whether experiment ``"<grid>/<profile>"`` holds a FINISHED run of realctl's."""
+    return bool(_search_runs(store.client(tracking_uri), grid, profile, ("FINISHED",)))
+
+
 def collect_finished(
     tracking_uri: str, grid: str, profile: str, metrics: Sequence[str]
 ) -> pd.DataFrame:

@@ -282,3 +282,33 @@ def run_kind_test(
     sidecar = provenance.sidecar_path(table)
     sidecar.write_text(prov.to_json())
     return KindOutput(results, adversary, [table, adv_path, sidecar], warnings)
+
+
+KIND_TEST = (
+    "*How:* each row tests the kind's REAL (profile A) against a curve of its base profile B on "
+    "A's seeds, paired by seed: the claims' superiority test of the AUC of `eval/return` over "
+    "the early window and the whole run, and of the per-seed worst case and mean over the "
+    "robustness sweep (where `realctl robustness` ran on both); the effect is A − B. The "
+    "adversary table: the seed means over the first and last 20 points of how often the greedy "
+    "pick and the members used are the worst for the main player, against a random pick; the "
+    "largest share of one member index; how often a probe point's worst member stays the "
+    "previous iteration's. `realctl report kind --grid G --profile A` prints the same."
+)
+
+
+def markdown_section(outputs: Sequence[tuple[str, str, str, KindOutput]]) -> str:
+    """REPORT.md's section on adversary kinds: per (kind profile, base, grid) its tests and the
+    two adversaries' rates ("" without any)."""
+    from realctl.report.figures import adversary_summary_markdown
+
+    if not outputs:
+        return ""
+    lines = ["## Adversary kinds", "", KIND_TEST, ""]
+    for profile, against, grid, res in outputs:
+        lines += [f"### {grid}: `{profile}` against `{against}`", ""]
+        lines += [markdown_table(res.results), ""]
+        table = adversary_summary_markdown(res.adversary)
+        if table:
+            lines += [table, ""]
+        lines += [f"*Warning:* {w}" for w in res.warnings]
+    return "\n".join(lines).rstrip() + "\n"

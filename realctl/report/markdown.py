@@ -77,6 +77,7 @@ def render(
     aggregate: str = "",
     beside: str = "",
     sources: str = "",
+    kinds: str = "",
 ) -> str:
     generated = generated or _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M UTC")
     L: list[str] = []
@@ -107,6 +108,9 @@ def render(
     L.append("")
     if beside:  # `report_all._beside_section`s: other profiles' claims, then compared
         L.append(beside)
+        L.append("")
+    if kinds:  # `report_all._kinds_section`: adversary kinds against their base profiles
+        L.append(kinds)
         L.append("")
 
     L.append("## Figures")

@@ -374,3 +374,22 @@ def test_a_reading_command_on_a_missing_store_fails_in_one_line_and_creates_noth
     assert res.exit_code == 2, res.output
     assert "no MLflow store at" in res.output and "Traceback" not in res.output
     assert not (tmp_path / "mlflow.db").exists()
+
+
+@pytest.mark.parametrize(
+    ("kind", "words"),
+    [("paper", "profiles.paper: extends no profile"), ("nosuch", "unknown profile 'nosuch'")],
+)
+def test_report_all_kind_is_checked_before_anything_is_written(
+    tmp_path_factory, tmp_path, kind, words
+):
+    from tests.realctl import fake_store
+
+    uri = fake_store.shared(tmp_path_factory).uri
+    out = tmp_path / "o"
+    res = cli.invoke(
+        app, ["report", "all", "--tracking-uri", uri, "--kind", kind, "--out", str(out)]
+    )
+    assert res.exit_code == 2, res.output
+    assert words in res.output and "Traceback" not in res.output
+    assert not out.exists()
