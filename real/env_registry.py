@@ -6,7 +6,8 @@ range, the random policy's return, the equivalence margin), which physical param
 robustness sweep may vary and its default sweep, and, for the continuous family, where its
 dynamics live: an object implementing `real.continuous_envs.ContinuousEnv` (termination, reset
 sampling, the true env's rollouts and evaluation), imported on first use. Adding a continuous
-env is one entry here and one such object.
+env is one entry here and one such object; another package adds one without editing realctl by
+declaring its `Env` under the ``realctl.envs`` entry-point group (`ENTRY_POINT_GROUP`).
 """
 
 from __future__ import annotations
@@ -171,6 +172,28 @@ ENVS: dict[str, Env] = {
         ),
     )
 }
+
+
+ENTRY_POINT_GROUP = "realctl.envs"
+
+
+def _plugins() -> dict[str, Env]:
+    """The envs installed packages declare under `ENTRY_POINT_GROUP`, each entry point an `Env`
+    (its module light: this runs when the registry is first imported, CLI start-up included)."""
+    from importlib.metadata import entry_points
+
+    out: dict[str, Env] = {}
+    for ep in entry_points(group=ENTRY_POINT_GROUP):
+        env = ep.load()
+        if not isinstance(env, Env):
+            raise TypeError(f"entry point {ep.name} = {ep.value} is not a real.env_registry.Env")
+        if env.name in ENVS or env.name in out:
+            raise ValueError(f"entry point {ep.value} declares env {env.name!r} a second time")
+        out[env.name] = env
+    return out
+
+
+ENVS.update(_plugins())
 
 
 def get(name: str) -> Env:

@@ -69,9 +69,10 @@ def test_importing_it_pulls_in_neither_torch_nor_gymnasium():
 
 
 def test_a_new_continuous_env_runs_through_the_registry_alone(monkeypatch):
-    """A toy env declared by one registry entry and one `ContinuousEnv` object (tests/real/
-    toy_env.py), nothing else: a tiny REAL cell trains and evaluates on it, and the robustness
-    pass sweeps its physical parameter."""
+    """A toy env declared by one registry entry (tests/real/toy_env_entry.py) and one
+    `ContinuousEnv` object (tests/real/toy_env.py), nothing else: a tiny REAL cell trains and
+    evaluates on it, and the robustness pass sweeps its physical parameter. (Through the CLI, as
+    an installed plugin: tests/test_e2e_plugin_env.py.)"""
     import io
 
     import numpy as np
@@ -84,15 +85,8 @@ def test_a_new_continuous_env_runs_through_the_registry_alone(monkeypatch):
     from real.rng import Rngs
     from real.sink import MemorySink
 
-    entry = env_registry.Env(
-        "toy_drift",
-        env_registry.CONTINUOUS,
-        "ToyDrift",
-        (None, 0.0),
-        robust_params=("gain",),
-        robust_sweep={"sweep": (("gain", (0.05, 0.1, 0.2)),), "claim_eps": 0.0, "episodes": 8},
-        dynamics="tests.real.toy_env:TOY",
-    )
+    from tests.real.toy_env_entry import ENV as entry
+
     monkeypatch.setitem(env_registry.ENVS, "toy_drift", entry)
     monkeypatch.delitem(ce._LOADED, "toy_drift", raising=False)
     assert "toy_drift" in env_registry.continuous_names()
