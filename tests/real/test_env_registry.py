@@ -84,7 +84,6 @@ def test_a_new_continuous_env_runs_through_the_registry_alone(monkeypatch):
     from real.continuous import run_continuous
     from real.rng import Rngs
     from real.sink import MemorySink
-
     from tests.real.toy_env_entry import ENV as entry
 
     monkeypatch.setitem(env_registry.ENVS, "toy_drift", entry)
