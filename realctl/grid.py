@@ -74,7 +74,7 @@ LEGACY_HASHED = {"continuous": {"precision": "bf16"}}
 # grid spanning sessions resumes across the change. A field at any other value enters the hash.
 # (The neutral value is fixed here, not the dataclass default: changing a default changes hashes.)
 SCHEMA1_FIELDS: dict[str, frozenset[str]] = {
-    "frozenlake": frozenset(
+    env_registry.TABULAR: frozenset(
         [
             "variant",
             "eps",
@@ -98,7 +98,7 @@ SCHEMA1_FIELDS: dict[str, frozenset[str]] = {
             "snapshot_samples",
         ]
     ),
-    "continuous": frozenset(
+    env_registry.CONTINUOUS: frozenset(
         [
             "env",
             "variant",

@@ -25,7 +25,7 @@ from realctl.report import robustness as robust_md
 from realctl.report import summary as summary_mod
 from realctl.report.output import save_figure
 from realctl.report.plots import curve_label
-from realctl.report.registry import FIGURES
+from realctl.report.registry import FIG3, FIGURES
 from realctl.report.snapshot import build_fig3
 from realctl.report.tables import (
     EXTENSION_GRIDS,
@@ -36,8 +36,8 @@ from realctl.report.tables import (
     write_grids_table,
 )
 
-FIG3_SAMPLES = 900  # thesis Fig. 3: after 900 samples
-FIG3_EPS = 0.0
+FIG3_SAMPLES = FIG3.samples  # thesis Fig. 3: after 900 samples
+FIG3_EPS = FIG3.eps
 
 
 def expected_seeds(config: Path | None, grid: str, profile: str, records: pd.DataFrame) -> list:
@@ -163,8 +163,8 @@ def report_all(
 
     entries += _adversary_figures(tracking_uri, profile, out, data, prov_kw, res, band, config)
 
-    if chosen is None or "frozenlake" in chosen:
-        fig3_entry = _fig3(tracking_uri, profile, out, data.get("frozenlake"), prov_kw, res)
+    if chosen is None or FIG3.grid in chosen:
+        fig3_entry = _fig3(tracking_uri, profile, out, data.get(FIG3.grid), prov_kw, res)
         if fig3_entry is not None:
             entries.insert(1, fig3_entry)  # thesis order: fig2, fig3, cosine, fig4, fig5
 
@@ -571,13 +571,13 @@ def _fig3(
     """fig3 from REAL eps=0 at the lowest seed with a snapshot; 900 samples or the nearest
     (`snapshot.build_fig3`, the same path as `realctl report fig3`)."""
     if gd is None:
-        res.notes.append(f"fig3: skipped (no runs of frozenlake/{profile})")
+        res.notes.append(f"fig3: skipped (no runs of {FIG3.grid}/{profile})")
         return None
     try:
         f3 = build_fig3(
             tracking_uri,
             gd.records,
-            grid="frozenlake",
+            grid=FIG3.grid,
             eps=FIG3_EPS,
             seeds=None,
             samples=FIG3_SAMPLES,

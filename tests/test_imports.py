@@ -242,3 +242,13 @@ def test_only_the_store_imports_mlflow():
     entities, errors, the fork server's preload); `realctl.ui_app` wraps MLflow's own server."""
     importers = _third_party_importers(ROOT, "mlflow")
     assert set(importers) == {"realctl.store", "realctl.ui_app"}, importers
+
+
+def test_the_grid_name_frozenlake_is_spelled_only_in_the_report_registry():
+    """Every env-keyed table of realctl derives from the registries (issue 43): the literal
+    "frozenlake" stands only where a report's grids and claims are declared."""
+    root = Path(__file__).resolve().parents[1] / "realctl"
+    hits = sorted(
+        str(p.relative_to(root)) for p in root.rglob("*.py") if '"frozenlake"' in p.read_text()
+    )
+    assert hits == ["report/registry.py"], hits

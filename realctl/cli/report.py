@@ -85,8 +85,6 @@ app = typer.Typer(
     cls=_InOrder,
 )
 
-SNAPSHOT_SAMPLES = 900
-
 
 class Format(StrEnum):
     png = "png"
@@ -178,7 +176,7 @@ for _spec in figure_registry.commands().values():
 
 @app.command("adversary")
 def adversary(
-    grid: GridOpt = "frozenlake",
+    grid: GridOpt = figure_registry.DEFAULT_GRID,
     profile: ProfileOpt = None,
     band: BandOpt = Band.std,
     out: OutOpt = None,
@@ -211,13 +209,15 @@ def adversary(
 
 @app.command("fig3")
 def fig3(
-    grid: GridOpt = "frozenlake",
+    grid: GridOpt = figure_registry.FIG3.grid,
     profile: ProfileOpt = None,
     seed: Annotated[int, typer.Option("--seed", help="Seed of the run to show.")] = 0,
-    eps: Annotated[float, typer.Option("--eps", help="REAL eps of the run to show.")] = 0.0,
+    eps: Annotated[
+        float, typer.Option("--eps", help="REAL eps of the run to show.")
+    ] = figure_registry.FIG3.eps,
     samples: Annotated[
         int, typer.Option("--samples", help="Snapshot to show (real env samples).")
-    ] = SNAPSHOT_SAMPLES,
+    ] = figure_registry.FIG3.samples,
     band: BandOpt = Band.std,
     out: OutOpt = None,
     fmt: FormatOpt = Format.png,
@@ -721,7 +721,7 @@ def kind_cmd(
             show_default=False,
         ),
     ] = None,
-    grid: GridOpt = "frozenlake",
+    grid: GridOpt = figure_registry.DEFAULT_GRID,
     profile: ProfileOpt = None,
     eps: Annotated[float, typer.Option(help="The REAL instance tested.")] = 0.0,
     resamples: ResamplesOpt = None,

@@ -16,6 +16,7 @@ from realctl.cli.common import (
     resolve_tracking_uri,
 )
 from realctl.grid import GridError, load
+from realctl.report.registry import DEFAULT_GRID
 from realctl.schema import TAG_DIVERGED, TAG_FAILURE, TAG_ITERATION, format_eps
 
 # Imports inside the commands are local for start-up time (realctl/cli/__init__.py).
@@ -33,7 +34,7 @@ STYLE = {
 
 
 def status(
-    grid: GridOpt = "frozenlake",
+    grid: GridOpt = DEFAULT_GRID,
     config: ConfigOpt = None,
     profile: ProfileOpt = None,
     tracking_uri: TrackingOpt = None,

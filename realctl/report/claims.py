@@ -54,12 +54,13 @@ import pandas as pd
 
 from realctl.report.collect import Curve, curves_in, select_curve
 from realctl.report.plots import curve_label
+from realctl.report.registry import CLAIMS, COSINE, RETURN, Claim
+
+__all__ = ["CLAIMS", "Claim", "COSINE", "RETURN"]  # declared in the report registry
 
 HOLDS, NOT_SHOWN, CONTRADICTED = "holds", "not shown", "contradicted"
 # A claim whose grid has no runs in the store: untested, which must not read as inconclusive.
 NO_RUNS = "no runs"
-RETURN = "eval/return"
-COSINE = "model/cosine"
 BASELINE: Curve = ("mean", None)
 
 
@@ -92,78 +93,6 @@ class Settings:
             f"needs >= {self.min_seeds} seeds per curve."
         )
 
-
-@dataclass(frozen=True)
-class Claim:
-    id: str
-    grid: str
-    text: str
-    kind: str  # "beats" or "same_pace"
-    metric: str
-    instance: Curve | None = None  # for "beats"; compared with BASELINE
-    window: str = "early"  # "early" or "all"
-    # Not a thesis claim: left out of the table (no "not shown" row) when its grid has no runs.
-    optional: bool = False
-
-
-CLAIMS: tuple[Claim, ...] = (
-    *(
-        Claim(
-            f"frozenlake-eps{e:g}",
-            "frozenlake",
-            f"REAL ε={e:g} beats the model-based baseline early on FrozenLake",
-            "beats",
-            RETURN,
-            ("real", e),
-            "early",
-        )
-        for e in (0.0, 0.3, 0.6)
-    ),
-    Claim(
-        "cartpole-eps0",
-        "cartpole",
-        "REAL ε=0 beats the model-based baseline on CartPole",
-        "beats",
-        RETURN,
-        ("real", 0.0),
-        "all",
-    ),
-    Claim(
-        "pendulum-eps0",
-        "pendulum",
-        "REAL ε=0 beats the model-based baseline early on Pendulum",
-        "beats",
-        RETURN,
-        ("real", 0.0),
-        "early",
-    ),
-    *(
-        Claim(
-            f"{grid}-eps0",
-            grid,
-            f"REAL ε=0 beats the model-based baseline on {title}-v5 (MuJoCo)",
-            "beats",
-            RETURN,
-            ("real", 0.0),
-            "all",
-            optional=True,
-        )
-        for grid, title in (
-            ("inverted_pendulum", "InvertedPendulum"),
-            ("inverted_double_pendulum", "InvertedDoublePendulum"),
-        )
-    ),
-    Claim(
-        "frozenlake-cosine",
-        "frozenlake",
-        "The models' cosine similarity improves at the same pace for every instance "
-        "(REAL at every ε and the baseline)",
-        "same_pace",
-        COSINE,
-        None,
-        "all",
-    ),
-)
 
 RESULT_COLUMNS = (
     "id",

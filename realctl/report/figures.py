@@ -44,7 +44,14 @@ from realctl.report.plots import (
     plot_transition_probs,
     style_ax,
 )
-from realctl.report.registry import COSINE, FIGURES, RETURN, SAMPLES  # noqa: F401 (re-exported)
+from realctl.report.registry import (  # noqa: F401 (re-exported)
+    COSINE,
+    FIG3,
+    FIGURES,
+    METRIC_BOUNDS,
+    RETURN,
+    SAMPLES,
+)
 from realctl.schema import SIGNAL_SHARE  # continuous REAL runs from 2026-12-18 on
 
 PAPER_EPS = (0.0, 0.3, 0.6, 0.9)
@@ -105,25 +112,24 @@ FROZENLAKE_DOWN = 1  # gymnasium FrozenLake actions: 0 Left, 1 Down, 2 Right, 3 
 
 
 # The possible range of each figure's metric, per env: bands are clipped to it (a success rate's
-# mean - std can fall below 0). CartPole-v1's return is the number of steps, 0..500; a
-# Pendulum-v1 step costs -16.3..0, so a return is <= 0; cosine similarity of two probability
-# vectors is in [0, 1].
+# mean - std can fall below 0). A return's is the env registry's, another metric's the report
+# registry's (`METRIC_BOUNDS`: cosine similarity in [0, 1]) for every env.
 BOUNDS: dict[tuple[str, str], Bounds] = {
     **{(name, RETURN): env.return_bounds for name, env in env_registry.ENVS.items()},
-    ("frozenlake", COSINE): (0.0, 1.0),
+    **{(name, m): b for name in env_registry.ENVS for m, b in METRIC_BOUNDS.items()},
 }
 
 
 # The env whose runs each figure draws (a figure refuses a grid of another env).
 # The env each figure draws: the curve figures' from their registry entries, and fig3's.
-FIGURE_ENV = {**{name: spec.env for name, spec in FIGURES.items()}, "fig3": "frozenlake"}
+FIGURE_ENV = {**{name: spec.env for name, spec in FIGURES.items()}, FIG3.name: FIG3.env}
 
 
 class WrongEnvError(ReportError):
     """The runs are of another env than the figure draws (fig4 of a FrozenLake grid)."""
 
 
-# How titles name an env (the runs' tag holds "frozenlake" or "FrozenLake-v1").
+# How titles name an env (a runs' tag holds the registry name or the gymnasium id).
 ENV_TITLES = {name: env.title for name, env in env_registry.ENVS.items()}
 
 
@@ -133,7 +139,8 @@ def _x_label(env: str) -> str:
 
 
 def env_family(env: str) -> str:
-    """``"frozenlake"`` for the tag values ``frozenlake`` and ``FrozenLake-v1`` alike."""
+    """The registry name for a runs' env tag: ``frozenlake`` for ``frozenlake`` and
+    ``FrozenLake-v1`` alike."""
     return re.sub(r"-v\d+$", "", str(env)).lower()
 
 
@@ -272,7 +279,7 @@ def fig2(
         ylabel="success rate (eval/return)",
         suptitle="FrozenLake",
         name="fig2",
-        env="frozenlake",
+        env=FIGURES["fig2"].env,
     )
 
 
@@ -388,8 +395,8 @@ def cosine(
     One curve per REAL eps (default: every eps present in ``df``; ``eps_values`` forces a list,
     so an absent instance is reported missing) and the baseline.
     """
-    check_env("cosine", "frozenlake", _envs(df))
-    bounds = BOUNDS[("frozenlake", COSINE)]
+    check_env("cosine", FIGURES["cosine"].env, _envs(df))
+    bounds = METRIC_BOUNDS[COSINE]
     sub = df[df["metric"] == COSINE]
     if eps_values is None:
         curves = [c for c in curves_in(sub) if c[0] != BASELINE[0]]

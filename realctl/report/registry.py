@@ -1,5 +1,6 @@
-"""The curve figures realctl draws, each declared once: what it draws, from which grid and env,
-and the `realctl report` command that draws it alone.
+"""What realctl reports, each declared once: the grids a report covers, the curve figures (what
+each draws, from which grid and env, and the `realctl report` command that draws it alone), the
+snapshot figure and the thesis's claims.
 
 `realctl report <name>` (realctl/cli/report.py) and `realctl report all` (realctl/report_all.py)
 both loop over `FIGURES`, so a figure drawn alone and in REPORT.md is the same function with the
@@ -24,6 +25,18 @@ from typing import Any
 RETURN = "eval/return"
 SAMPLES = "env/samples"  # real env samples after each iteration (the continuous loop logs it)
 COSINE = "model/cosine"
+# The range of a metric whatever the env (a return's is the env registry's `return_bounds`):
+# cosine similarity of two probability vectors is in [0, 1].
+METRIC_BOUNDS: dict[str, tuple[float | None, float | None]] = {COSINE: (0.0, 1.0)}
+
+# The thesis's grids, in its order: what `realctl reproduce` runs and a report notes the absence
+# of. Beyond the thesis: grids a report draws, tests and summarises where the store has their
+# runs, and leaves out silently where it has none (`realctl reproduce` runs only THESIS_GRIDS
+# unless --grids names them: their paper scale is days on 2 cores, docs/studies/mujoco-tasks.md).
+THESIS_GRIDS: tuple[str, ...] = ("frozenlake", "cartpole", "pendulum")
+EXTENSION_GRIDS: tuple[str, ...] = ("inverted_pendulum", "inverted_double_pendulum")
+REPORT_GRIDS: tuple[str, ...] = THESIS_GRIDS + EXTENSION_GRIDS
+DEFAULT_GRID = THESIS_GRIDS[0]  # a command's --grid where it names none of its own
 
 
 @dataclass(frozen=True)
@@ -123,6 +136,103 @@ FIGURES: dict[str, FigureSpec] = {
         ),
     )
 }
+
+
+@dataclass(frozen=True)
+class SnapshotSpec:
+    """The snapshot figure (fig3): one run's models and adversary at one point of its training,
+    drawn from the artifact the run saved there (`realctl.report.snapshot`)."""
+
+    name: str
+    env: str
+    grid: str
+    eps: float  # the REAL instance shown
+    samples: int  # after this many real samples (the nearest snapshot the run has)
+
+
+FIG3 = SnapshotSpec("fig3", "frozenlake", "frozenlake", eps=0.0, samples=900)
+
+
+# ------------------------------------------------------------------------------- claims
+
+Curve = tuple  # (variant, eps) or (variant, eps, sweep): realctl.report.collect's curves
+
+
+@dataclass(frozen=True)
+class Claim:
+    """One claim of the thesis, tested by `realctl.report.claims`: ``kind`` "beats" (``instance``
+    against the baseline on the AUC of ``window``, "early" or "all") or "same_pace" (every curve
+    of ``metric`` within an equivalence margin)."""
+
+    id: str
+    grid: str
+    text: str
+    kind: str  # "beats" or "same_pace"
+    metric: str
+    instance: Curve | None = None  # for "beats"; compared with the baseline
+    window: str = "early"  # "early" or "all"
+    # Not a thesis claim: left out of the table (no "not shown" row) when its grid has no runs.
+    optional: bool = False
+
+
+CLAIMS: tuple[Claim, ...] = (
+    *(
+        Claim(
+            f"frozenlake-eps{e:g}",
+            "frozenlake",
+            f"REAL ε={e:g} beats the model-based baseline early on FrozenLake",
+            "beats",
+            RETURN,
+            ("real", e),
+            "early",
+        )
+        for e in (0.0, 0.3, 0.6)
+    ),
+    Claim(
+        "cartpole-eps0",
+        "cartpole",
+        "REAL ε=0 beats the model-based baseline on CartPole",
+        "beats",
+        RETURN,
+        ("real", 0.0),
+        "all",
+    ),
+    Claim(
+        "pendulum-eps0",
+        "pendulum",
+        "REAL ε=0 beats the model-based baseline early on Pendulum",
+        "beats",
+        RETURN,
+        ("real", 0.0),
+        "early",
+    ),
+    *(
+        Claim(
+            f"{grid}-eps0",
+            grid,
+            f"REAL ε=0 beats the model-based baseline on {title}-v5 (MuJoCo)",
+            "beats",
+            RETURN,
+            ("real", 0.0),
+            "all",
+            optional=True,
+        )
+        for grid, title in (
+            ("inverted_pendulum", "InvertedPendulum"),
+            ("inverted_double_pendulum", "InvertedDoublePendulum"),
+        )
+    ),
+    Claim(
+        "frozenlake-cosine",
+        "frozenlake",
+        "The models' cosine similarity improves at the same pace for every instance "
+        "(REAL at every ε and the baseline)",
+        "same_pace",
+        COSINE,
+        None,
+        "all",
+    ),
+)
 
 
 def commands() -> dict[str, FigureSpec]:

@@ -19,14 +19,10 @@ from realctl.report import collect as col
 from realctl.report import figures, provenance
 from realctl.report import summary as summary_mod
 from realctl.report.output import write_table
+from realctl.report.registry import EXTENSION_GRIDS, REPORT_GRIDS, THESIS_GRIDS
 from realctl.version import code_version
 
-THESIS_GRIDS = ("frozenlake", "cartpole", "pendulum")
-# Beyond the thesis: grids a report draws, tests and summarises where the store has their runs,
-# and leaves out silently where it has none (`realctl reproduce` runs only THESIS_GRIDS unless
-# --grids names them: their paper scale is days on 2 cores, docs/studies/mujoco-tasks.md).
-EXTENSION_GRIDS = ("inverted_pendulum", "inverted_double_pendulum")
-REPORT_GRIDS = THESIS_GRIDS + EXTENSION_GRIDS
+__all__ = ["EXTENSION_GRIDS", "REPORT_GRIDS", "THESIS_GRIDS"]  # the report registry's
 
 
 @dataclass
