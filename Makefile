@@ -7,7 +7,7 @@ PROFILE ?= paper
 TORCH ?= torch==2.13.0
 TORCH_INDEX ?=
 
-.PHONY: install test lint reproduce bench mutants clean
+.PHONY: install test lint reproduce bench mutants clean cli-reference
 
 install: $(BIN)/realctl
 
@@ -30,6 +30,10 @@ lint: install
 
 reproduce: install
 	$(BIN)/realctl reproduce --profile $(PROFILE)
+
+# docs/CLI.md's options table, generated from the CLI (a test fails while they disagree).
+cli-reference: install
+	$(BIN)/python -m realctl.cli.reference docs/CLI.md
 
 bench: install
 	$(BIN)/python bench/run.py

@@ -1,18 +1,11 @@
-"""The README is a manual that holds what it promises, and docs/CLI.md's options table and the
-Typer app agree, both ways.
-
-Every (command, option) pair the CLI has must be a row of the table under docs/CLI.md's
-``## Options``, and every pair the table names must exist: an option added to a command without
-a line in the table, or a line for an option that was renamed or removed, fails here.
-"""
+"""The README is a manual that holds what it promises, and docs/CLI.md's options table is the
+one generated from the Typer app (`make cli-reference`)."""
 
 from __future__ import annotations
 
 import re
 import tomllib
 from pathlib import Path
-
-import typer
 
 from realctl.cli.main import app
 
@@ -22,47 +15,20 @@ CLI_DOC = ROOT / "docs" / "CLI.md"
 TICKED = re.compile(r"`([^`]+)`")
 
 
-def cli_pairs() -> set[tuple[str, str]]:
-    """(command path, option) for every option of every command; "realctl" is the root."""
-    out: set[tuple[str, str]] = set()
+def test_options_table_is_the_one_generated_from_the_cli():
+    """docs/CLI.md's options table is `realctl.cli.reference`'s output for the CLI as it is: an
+    option added, renamed or re-described without `make cli-reference` fails here."""
+    from realctl.cli.reference import BEGIN, END, option_rows, options_markdown
 
-    def walk(cmd, path: list[str]) -> None:
-        for param in cmd.params:
-            if getattr(param, "param_type_name", "") != "option":
-                continue
-            names = [o for o in param.opts if o.startswith("--")]
-            out.update((" ".join(path) or "realctl", n) for n in names if n != "--help")
-            out.update((" ".join(path) or "realctl", o) for o in param.opts if len(o) == 2)
-        for name, sub in getattr(cmd, "commands", {}).items():
-            walk(sub, [*path, name])
-
-    walk(typer.main.get_command(app), [])
-    return out
-
-
-def table_pairs() -> set[tuple[str, str]]:
-    parts = re.split(r"^## Options$", CLI_DOC.read_text(), flags=re.M)
-    assert len(parts) == 2, "docs/CLI.md needs one '## Options' section"
-    section = parts[1].split("\n#", 1)[0]
-    out: set[tuple[str, str]] = set()
-    for line in section.splitlines():
-        cells = [c.strip() for c in line.strip().strip("|").split("|")]
-        if len(cells) < 3 or not cells[0].startswith("`-"):
-            continue
-        options = [o for o in TICKED.findall(cells[0]) if o.startswith("-")]
-        commands = TICKED.findall(cells[1])
-        assert options and commands, line
-        out.update((c, o) for c in commands for o in options)
-    return out
-
-
-def test_options_table_matches_the_cli():
-    cli, doc = cli_pairs(), table_pairs()
-    assert len(cli) > 50  # the walk found the commands
-    missing = sorted(cli - doc)
-    unknown = sorted(doc - cli)
-    assert not missing, f"options docs/CLI.md's table lacks: {missing}"
-    assert not unknown, f"docs/CLI.md rows for options the CLI does not have: {unknown}"
+    text = CLI_DOC.read_text()
+    assert text.count(BEGIN) == 1 and text.count(END) == 1
+    table = text.split(BEGIN, 1)[1].split(END, 1)[0].strip()
+    assert table == options_markdown(app), (
+        "docs/CLI.md's options table is stale: make cli-reference"
+    )
+    rows = option_rows(app)
+    commands = {c for _, cmds, _, _ in rows for c in cmds}
+    assert len(rows) > 50 and {"run", "report kind", "report all", "realctl"} <= commands
     assert "(docs/CLI.md)" in README.read_text()  # the README sends its reader to the table
 
 
