@@ -134,6 +134,8 @@ def report_all(
     entries: list[markdown.FigureEntry] = []
 
     for name, spec in FIGURES.items():
+        if spec.per_grid:  # drawn for every grid below
+            continue
         gd = data.get(spec.grid)
         if chosen is not None and spec.grid not in chosen:
             continue
@@ -161,7 +163,10 @@ def report_all(
         res.warnings += [f"{name}: {w}" for w in warns]
         entries.append(markdown.FigureEntry(name, spec.caption, prov, warns))
 
-    entries += _adversary_figures(tracking_uri, profile, out, data, prov_kw, res, band, config)
+    for spec in (s for s in FIGURES.values() if s.per_grid):
+        entries += _per_grid_figures(
+            spec, tracking_uri, profile, out, data, prov_kw, res, band, config
+        )
 
     if chosen is None or FIG3.grid in chosen:
         fig3_entry = _fig3(tracking_uri, profile, out, data.get(FIG3.grid), prov_kw, res)
@@ -459,19 +464,8 @@ def _robustness_reports(
     return reports
 
 
-ADVERSARY_CAPTION = (
-    "{grid}: (a) how often the adversary's greedy pick (solid) and the members it actually used "
-    "(dotted, eps mixed in) are the member worst for the main player, against a random pick "
-    "(dashed); (b) the members' disagreement; (c) the greedy rate minus the random rate against "
-    "disagreement (r: Pearson's over the runs' points). The table: per instance, the seed mean "
-    "over the first and the last {window} points of the greedy, used and random rates, the "
-    "largest share one member index carried (dominant), and how often a probe point's worst "
-    "member stayed the previous iteration's (persistence; chance = 1/N when every refit redraws "
-    "the ranking). Not in the thesis (real/diagnostics.py)."
-)
-
-
-def _adversary_figures(
+def _per_grid_figures(
+    spec,
     tracking_uri: str,
     profile: str,
     out: Path,
@@ -481,15 +475,15 @@ def _adversary_figures(
     band: str,
     config: Path | None,
 ) -> list[markdown.FigureEntry]:
-    """adversary_<grid> for every grid whose runs logged the diagnostics; silent otherwise
-    (stores made before the metrics existed)."""
+    """``<spec.name>_<grid>`` (a registry figure of any env, e.g. the adversary's) for every grid
+    whose runs logged the spec's first metric; silent otherwise (stores made before it)."""
     entries = []
     for grid, gd in data.items():
-        df = col.collect(tracking_uri, grid, profile, metrics=list(figures.ADVERSARY_METRICS))
-        if df.empty or not (df["metric"] == figures.DISAGREEMENT).any():
+        df = col.collect(tracking_uri, grid, profile, metrics=list(spec.metrics))
+        if df.empty or not (df["metric"] == spec.metric).any():
             continue
-        name = f"adversary_{grid}"
-        fig = figures.adversary(
+        name = spec.file_name(grid)
+        fig = spec.builder()(
             df, band=band, expected_seeds=expected_seeds(config, grid, profile, gd.records)
         )
         by_curve = provenance.curve_runs(df, figures.drawn_curves(fig.data))
@@ -499,8 +493,9 @@ def _adversary_figures(
         res.written += save_figure(fig, out, name, prov)
         warns = [w for w in (fig.warning,) if w]
         res.warnings += [f"{name}: {w}" for w in warns]
-        caption = ADVERSARY_CAPTION.format(grid=grid, window=figures.SUMMARY_WINDOW)
-        table = figures.adversary_summary_markdown(fig.data)
+        tabler = spec.tabler()
+        table = tabler(fig.data) if tabler else ""
+        caption = spec.caption.format(grid=grid)
         entries.append(markdown.FigureEntry(name, caption, prov, warns, table))
     return entries
 

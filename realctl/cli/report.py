@@ -141,7 +141,7 @@ def _curve_command(
 
 def _add_figure_command(spec: FigureSpec) -> None:
     """`realctl report <spec.name>`, drawing the registry's figure alone (its default grid the
-    figure's own)."""
+    figure's own; a figure of any env is written as `<name>_<grid>`)."""
 
     def command(
         grid: GridOpt = spec.grid,
@@ -153,7 +153,7 @@ def _add_figure_command(spec: FigureSpec) -> None:
         config: ConfigOpt = None,
     ) -> None:
         _curve_command(
-            spec.name,
+            spec.file_name(grid),
             spec.builder,
             spec.metrics,
             grid=grid,
@@ -172,39 +172,6 @@ def _add_figure_command(spec: FigureSpec) -> None:
 
 for _spec in figure_registry.commands().values():
     _add_figure_command(_spec)
-
-
-@app.command("adversary")
-def adversary(
-    grid: GridOpt = figure_registry.DEFAULT_GRID,
-    profile: ProfileOpt = None,
-    band: BandOpt = Band.std,
-    out: OutOpt = None,
-    fmt: FormatOpt = Format.png,
-    tracking_uri: TrackingOpt = None,
-    config: ConfigOpt = None,
-) -> None:
-    """What the adversary does: how often its greedy pick and the members it used are the worst
-    for the main player against a random pick, disagreement, the two together, the share of its
-    signal the pick can move, and a summary (dominant member, persistence of the worst member).
-
-    Writes adversary_<grid>.<format>/.csv/.provenance.json; needs runs that logged
-    model/disagreement and adversary/picks_worst (real/diagnostics.py).
-    """
-    from realctl.report import figures
-
-    _curve_command(
-        f"adversary_{grid}",
-        lambda: figures.adversary,
-        figures.ADVERSARY_METRICS,
-        grid=grid,
-        profile=profile,
-        band=band,
-        out=out,
-        fmt=fmt,
-        tracking_uri=tracking_uri,
-        config=config,
-    )
 
 
 @app.command("fig3")

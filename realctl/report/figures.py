@@ -45,33 +45,26 @@ from realctl.report.plots import (
     style_ax,
 )
 from realctl.report.registry import (  # noqa: F401 (re-exported)
+    ADVERSARY_METRICS,
+    CHOICES,
     COSINE,
+    DISAGREEMENT,
     FIG3,
     FIGURES,
     METRIC_BOUNDS,
+    PICKS_WORST,
+    PICKS_WORST_RANDOM,
+    PICKS_WORST_SAMPLED,
     RETURN,
     SAMPLES,
+    SIGNAL_SHARE,
+    SUMMARY_WINDOW,
+    WORST_PERSISTENCE,
 )
-from realctl.schema import SIGNAL_SHARE  # continuous REAL runs from 2026-12-18 on
 
 PAPER_EPS = (0.0, 0.3, 0.6, 0.9)
 BASELINE: Curve = ("mean", None)
-DISAGREEMENT = "model/disagreement"
-PICKS_WORST = "adversary/picks_worst"
-PICKS_WORST_RANDOM = "adversary/picks_worst_random"
-PICKS_WORST_SAMPLED = "adversary/picks_worst_sampled"
-WORST_PERSISTENCE = "adversary/worst_persistence"
 LEVERAGE = "adversary/leverage"  # derived per (run, step): picks_worst - picks_worst_random
-CHOICES = tuple(f"adversary/choice_{k}" for k in range(8))  # the member shares, up to 8 members
-ADVERSARY_METRICS = (
-    DISAGREEMENT,
-    PICKS_WORST,
-    PICKS_WORST_RANDOM,
-    SIGNAL_SHARE,
-    PICKS_WORST_SAMPLED,
-    WORST_PERSISTENCE,
-    *CHOICES,
-)
 ADVERSARY_COLUMNS = (
     "panel",
     "variant",
@@ -88,7 +81,6 @@ ADVERSARY_COLUMNS = (
 )
 # The summary rows of the adversary figure (panel "summary"): per REAL instance and window, the
 # seed mean (lo/hi: the seeds' min and max) of each of these, each run averaged over the window.
-SUMMARY_WINDOW = 20  # evaluation points at the start and at the end of a run
 SUMMARY_METRICS = {
     "greedy": PICKS_WORST,
     "sampled": PICKS_WORST_SAMPLED,
@@ -122,7 +114,10 @@ BOUNDS: dict[tuple[str, str], Bounds] = {
 
 # The env whose runs each figure draws (a figure refuses a grid of another env).
 # The env each figure draws: the curve figures' from their registry entries, and fig3's.
-FIGURE_ENV = {**{name: spec.env for name, spec in FIGURES.items()}, FIG3.name: FIG3.env}
+FIGURE_ENV = {
+    **{name: spec.env for name, spec in FIGURES.items() if spec.env is not None},
+    FIG3.name: FIG3.env,
+}
 
 
 class WrongEnvError(ReportError):

@@ -21,10 +21,31 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+from realctl.schema import SIGNAL_SHARE
+
 # The metrics the figures read (the loops log them: real/diagnostics.py and the run loops).
 RETURN = "eval/return"
 SAMPLES = "env/samples"  # real env samples after each iteration (the continuous loop logs it)
 COSINE = "model/cosine"
+# What the adversary figure reads (real/diagnostics.py logs them; signal_share: continuous REAL
+# runs from 2026-12-18 on); the first, the members' disagreement, every run of a grid has.
+DISAGREEMENT = "model/disagreement"
+PICKS_WORST = "adversary/picks_worst"
+PICKS_WORST_RANDOM = "adversary/picks_worst_random"
+PICKS_WORST_SAMPLED = "adversary/picks_worst_sampled"
+WORST_PERSISTENCE = "adversary/worst_persistence"
+CHOICES = tuple(f"adversary/choice_{k}" for k in range(8))  # the member shares, up to 8 members
+ADVERSARY_METRICS = (
+    DISAGREEMENT,
+    PICKS_WORST,
+    PICKS_WORST_RANDOM,
+    SIGNAL_SHARE,
+    PICKS_WORST_SAMPLED,
+    WORST_PERSISTENCE,
+    *CHOICES,
+)
+SUMMARY_WINDOW = 20  # evaluation points at the start and at the end of a run (its summary)
+
 # The range of a metric whatever the env (a return's is the env registry's `return_bounds`):
 # cosine similarity of two probability vectors is in [0, 1].
 METRIC_BOUNDS: dict[str, tuple[float | None, float | None]] = {COSINE: (0.0, 1.0)}
@@ -44,27 +65,45 @@ class FigureSpec:
     """One curve figure.
 
     ``name`` is its file name and, with ``command`` set, its `realctl report` command, whose
-    help ``command`` is; ``env`` the env whose runs it draws; ``grid`` its default grid;
-    ``build`` the drawing function as ``"module:function"``; ``metrics`` what it reads from
-    each run (``metric`` first, the one its curves plot); ``caption`` its line in REPORT.md.
+    help ``command`` is; ``env`` the env whose runs it draws (None: any env's, one figure per
+    grid named ``<name>_<grid>``, `file_name`); ``grid`` its default grid; ``build`` the drawing
+    function as ``"module:function"``; ``metrics`` what it reads from each run (``metric``
+    first: a grid without it gets no figure); ``caption`` its line in REPORT.md (``{grid}``
+    filled in); ``table`` a ``"module:function"`` giving REPORT.md a markdown table of the
+    figure's data.
     """
 
     name: str
-    env: str
+    env: str | None
     grid: str
     build: str
     metric: str
     caption: str
     command: str | None = None
     reads: tuple[str, ...] = ()
+    table: str | None = None
+
+    @property
+    def per_grid(self) -> bool:
+        return self.env is None
+
+    def file_name(self, grid: str) -> str:
+        return f"{self.name}_{grid}" if self.per_grid else self.name
 
     @property
     def metrics(self) -> tuple[str, ...]:
         return (self.metric, *self.reads)
 
     def builder(self) -> Callable[..., Any]:
-        module, function = self.build.split(":")
-        return getattr(importlib.import_module(module), function)
+        return _load(self.build)
+
+    def tabler(self) -> Callable[..., str] | None:
+        return _load(self.table) if self.table else None
+
+
+def _load(path: str) -> Callable[..., Any]:
+    module, function = path.split(":")
+    return getattr(importlib.import_module(module), function)
 
 
 _FIG = "realctl.report.figures:"
@@ -133,6 +172,32 @@ FIGURES: dict[str, FigureSpec] = {
                 ("inverted_pendulum", "InvertedPendulum"),
                 ("inverted_double_pendulum", "InvertedDoublePendulum"),
             )
+        ),
+        # Beyond the thesis: what the adversary does, one figure per grid of any env
+        # (real/diagnostics.py; docs/studies/adversary-at-chance.md).
+        FigureSpec(
+            "adversary",
+            None,
+            DEFAULT_GRID,
+            _FIG + "adversary",
+            DISAGREEMENT,
+            "{grid}: (a) how often the adversary's greedy pick (solid) and the members it "
+            "actually used (dotted, eps mixed in) are the member worst for the main player, "
+            "against a random pick (dashed); (b) the members' disagreement; (c) the greedy rate "
+            "minus the random rate against disagreement (r: Pearson's over the runs' points). "
+            "The table: per instance, the seed mean over the first and the last "
+            f"{SUMMARY_WINDOW} points of the greedy, used and random rates, the largest share "
+            "one member index carried (dominant), and how often a probe point's worst member "
+            "stayed the previous iteration's (persistence; chance = 1/N when every refit "
+            "redraws the ranking). Not in the thesis (real/diagnostics.py).",
+            command="What the adversary does: how often its greedy pick and the members it used "
+            "are the worst for the main player against a random pick, disagreement, the two "
+            "together, the share of its signal the pick can move, and a summary (dominant "
+            "member, persistence of the worst member).\n\nWrites adversary_<grid>.<format>/"
+            ".csv/.provenance.json; needs runs that logged model/disagreement and "
+            "adversary/picks_worst (real/diagnostics.py).",
+            reads=ADVERSARY_METRICS[1:],
+            table=_FIG + "adversary_summary_markdown",
         ),
     )
 }

@@ -614,11 +614,13 @@ def test_every_registered_figure_resolves_and_its_command_draws_it():
     commands = {c.name: c for c in typer.main.get_group(report_app).commands.values()}
     for name, spec in registry.FIGURES.items():
         assert callable(spec.builder()), name
-        assert spec.metrics[0] == spec.metric and figures.FIGURE_ENV[name] == spec.env
+        assert spec.metrics[0] == spec.metric
+        assert figures.FIGURE_ENV.get(name) == spec.env  # None: any env's runs (per grid)
         if spec.command:
             grid = next(p for p in commands[name].params if p.name == "grid")
             assert grid.default == spec.grid, name
             assert commands[name].help.split()[0] == spec.command.split()[0]
         else:
             assert name not in commands  # drawn by `report all` only
-    assert set(registry.commands()) == {"fig2", "cosine", "fig4", "fig5"}
+    assert set(registry.commands()) == {"fig2", "cosine", "fig4", "fig5", "adversary"}
+    assert registry.FIGURES["adversary"].file_name("cartpole") == "adversary_cartpole"
