@@ -7,7 +7,7 @@ PROFILE ?= paper
 TORCH ?= torch==2.13.0
 TORCH_INDEX ?=
 
-.PHONY: install test lint reproduce bench mutants clean cli-reference
+.PHONY: install test lint reproduce bench mutants clean cli-reference peers
 
 install: $(BIN)/realctl
 
@@ -37,6 +37,11 @@ cli-reference: install
 
 bench: install
 	$(BIN)/python bench/run.py
+
+# The peers' own virtual environments (bench/peers/README.md), never the project's .venv:
+# mbrl-lib's MBPO in bench/peers/.venv-mbrl, its versions written to bench/peers/mbrl-freeze.txt.
+peers:
+	PY=$(PY) TORCH='$(TORCH)' TORCH_INDEX='$(TORCH_INDEX)' bench/peers/build.sh
 
 # Mutation testing (docs/TESTING.md): mutmut mutates real/ and realctl/report/claims.py
 # ([tool.mutmut] in pyproject.toml) and runs the fast unit tests against each mutant, on
