@@ -44,13 +44,12 @@ HERE = Path(__file__).resolve().parent
 ROOT = HERE.parents[1]
 sys.path[:0] = [str(HERE), str(ROOT)]  # shims.py; real/ for the evaluator
 
-import numpy as np  # noqa: E402
-import omegaconf  # noqa: E402
-import torch  # noqa: E402
-
 import mbrl  # noqa: E402
 import mbrl.algorithms.mbpo as mbpo  # noqa: E402
 import mbrl.util.env  # noqa: E402
+import numpy as np  # noqa: E402
+import omegaconf  # noqa: E402
+import torch  # noqa: E402
 
 from real.continuous_envs import evaluate as real_evaluate  # noqa: E402
 
