@@ -20,7 +20,7 @@ import pandas as pd
 from realctl.grid import GridError
 from realctl.report import claims as claims_mod
 from realctl.report import collect as col
-from realctl.report import figures, markdown, provenance
+from realctl.report import curve_figure, figures, markdown, provenance
 from realctl.report import robustness as robust_md
 from realctl.report import summary as summary_mod
 from realctl.report.output import save_figure
@@ -41,13 +41,9 @@ FIG3_EPS = FIG3.eps
 
 
 def expected_seeds(config: Path | None, grid: str, profile: str, records: pd.DataFrame) -> list:
-    """The grid's seeds in experiments.toml at this profile, else the seeds of its runs."""
-    from realctl.grid import load
-
-    try:
-        return list(load(config).grid(grid, profile).seeds)
-    except GridError:
-        return sorted(set(records["seed"].astype(int)))
+    """`curve_figure.expected_seeds` of the grid's stored runs (one rule for a figure drawn
+    alone and in `report all`)."""
+    return curve_figure.expected_seeds(config, grid, profile, records["seed"]) or []
 
 
 def grid_settings(records: pd.DataFrame) -> dict[str, str]:

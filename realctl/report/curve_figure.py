@@ -7,7 +7,7 @@ versions noted) and write the files with their provenance (`output.write_figure`
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from pathlib import Path
 
 from realctl.report import collect as col
@@ -16,20 +16,20 @@ from realctl.report.output import Written, write_audited_figure
 
 
 def expected_seeds(
-    config: Path | None, grid: str, profile: str, tracking_uri: str
+    config: Path | None, grid: str, profile: str, run_seeds: Iterable[int]
 ) -> list[int] | None:
-    """The seeds experiments.toml gives the grid at this profile, for missing-seed warnings.
-
-    A grid the file does not know (runs made from another config) falls back to every seed
-    that has a run of any status in the experiment; None if there are none.
-    """
+    """The seeds a figure of the grid at this profile should have, for missing-seed warnings:
+    experiments.toml's, unless the stored runs (``run_seeds``, of any status) share none of
+    them (runs made with --seeds beside the grid's, e.g. tuning seeds 100-109): then theirs, as
+    for a grid the file does not know. None without runs or seeds."""
     from realctl.grid import GridError, load
 
+    have = sorted(set(int(s) for s in run_seeds))
     try:
-        return list(load(config).grid(grid, profile).seeds)
+        seeds = list(load(config).grid(grid, profile).seeds)
     except GridError:
-        runs = col.list_runs(tracking_uri, grid, profile, statuses=None)
-        return sorted(set(runs["seed"].astype(int))) or None
+        return have or None
+    return have if have and not set(have) & set(seeds) else seeds
 
 
 def write_curve_figure(
@@ -60,7 +60,9 @@ def write_curve_figure(
         figures.check_env(name, figures.FIGURE_ENV[name], records["env"].unique(), grid)
     metrics = (metric,) if isinstance(metric, str) else metric
     df = col.collect_finished(tracking_uri, grid, profile, list(metrics))
-    seeds = expected_seeds(config, grid, profile, tracking_uri)
+    seeds = expected_seeds(
+        config, grid, profile, col.list_runs(tracking_uri, grid, profile, statuses=None)["seed"]
+    )
     result = build(df, band=band, expected_seeds=seeds)
     return write_audited_figure(
         result,

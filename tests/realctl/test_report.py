@@ -624,3 +624,16 @@ def test_every_registered_figure_resolves_and_its_command_draws_it():
             assert name not in commands  # drawn by `report all` only
     assert set(registry.commands()) == {"fig2", "cosine", "fig4", "fig5", "adversary"}
     assert registry.FIGURES["adversary"].file_name("cartpole") == "adversary_cartpole"
+
+
+def test_expected_seeds_are_the_tomls_unless_the_runs_share_none_of_them():
+    """A figure of runs made at tuning seeds (100-109, beside the grid's 0-9) warned "missing
+    seeds 0-9"; runs that share some of the grid's seeds still get the grid's (a gap is a gap)."""
+    from realctl.report.curve_figure import expected_seeds
+
+    paper = list(range(10))
+    assert expected_seeds(None, "cartpole", "paper", [0, 1, 2]) == paper
+    assert expected_seeds(None, "cartpole", "paper", range(100, 110)) == list(range(100, 110))
+    assert expected_seeds(None, "cartpole", "paper", [9, 100]) == paper
+    assert expected_seeds(None, "no_such_grid", "paper", [3, 1, 3]) == [1, 3]
+    assert expected_seeds(None, "no_such_grid", "paper", []) is None
