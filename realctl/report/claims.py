@@ -230,11 +230,20 @@ def check_beats(df: pd.DataFrame, claim: Claim, settings: Settings) -> Result:
         if len(t) < 2:
             res.note = f"{name} has {len(t)} seed(s) with {claim.metric}; needs >= 2"
             return res
+    return superiority(res, inst, base, claim.window, settings)
+
+
+def superiority(
+    res: Result, inst: pd.DataFrame, base: pd.DataFrame, window: str, settings: Settings
+) -> Result:
+    """``res`` filled with the superiority test of ``inst`` over ``base`` (seed x step tables,
+    `per_seed`): the bootstrap interval of the AUC difference over the window's common points,
+    its verdict, and no verdict under ``min_seeds``."""
     steps = common_steps([inst, base])
     if len(steps) < 2:
         res.note = "the curves share fewer than 2 evaluation points"
         return res
-    res.k = window_k(len(steps), claim.window, settings.early_fraction)
+    res.k = window_k(len(steps), window, settings.early_fraction)
     used = steps[: res.k]
     res.first_step, res.last_step = float(used[0]), float(used[-1])
     rng = np.random.default_rng(settings.rng_seed)
@@ -245,8 +254,13 @@ def check_beats(df: pd.DataFrame, claim: Claim, settings: Settings) -> Result:
         confidence=settings.confidence,
         rng=rng,
     )
-    res.verdict = HOLDS if res.lo > 0 else CONTRADICTED if res.hi < 0 else NOT_SHOWN
+    res.verdict = verdict_of(res.lo, res.hi)
     return _enough_seeds(res, [inst, base], settings)
+
+
+def verdict_of(lo: float, hi: float) -> str:
+    """A superiority interval's verdict: holds above 0, contradicted below, else not shown."""
+    return HOLDS if lo > 0 else CONTRADICTED if hi < 0 else NOT_SHOWN
 
 
 def _enough_seeds(res: Result, tables: Sequence[pd.DataFrame], settings: Settings) -> Result:

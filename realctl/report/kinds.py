@@ -28,19 +28,16 @@ import pandas as pd
 
 from realctl.report.claims import (
     BASELINE,
-    CONTRADICTED,
-    HOLDS,
     NOT_SHOWN,
     RETURN,
     Result,
     Settings,
     _enough_seeds,
-    auc,
     bootstrap_diff,
-    common_steps,
     per_seed,
+    superiority,
     to_frame,
-    window_k,
+    verdict_of,
 )
 from realctl.report.collect import Curve, select_curve
 from realctl.report.plots import curve_label
@@ -63,10 +60,6 @@ class KindOutput:
 def comparators(eps: float) -> tuple[tuple[str, Curve], ...]:
     """(name, B's curve) pairs A's REAL eps is tested against."""
     return (("baseline", BASELINE), ("thesis kind", ("real", eps)))
-
-
-def _verdict(lo: float, hi: float) -> str:
-    return HOLDS if lo > 0 else CONTRADICTED if hi < 0 else NOT_SHOWN
 
 
 def _result(grid, profile, against, eps, name, other, what, settings) -> Result:
@@ -110,24 +103,7 @@ def learning_tests(
                 r.note = f"needs >= 2 seeds per side with {metric}; have {len(inst)} vs {len(ref)}"
                 out.append(r)
                 continue
-            steps = common_steps([inst, ref])
-            if len(steps) < 2:
-                r.note = "the curves share fewer than 2 evaluation points"
-                out.append(r)
-                continue
-            r.k = window_k(len(steps), window, settings.early_fraction)
-            used = steps[: r.k]
-            r.first_step, r.last_step = float(used[0]), float(used[-1])
-            rng = np.random.default_rng(settings.rng_seed)
-            r.effect, r.lo, r.hi, r.paired, r.n_seeds = bootstrap_diff(
-                auc(inst, used),
-                auc(ref, used),
-                resamples=settings.resamples,
-                confidence=settings.confidence,
-                rng=rng,
-            )
-            r.verdict = _verdict(r.lo, r.hi)
-            out.append(_enough_seeds(r, [inst, ref], settings))
+            out.append(superiority(r, inst, ref, window, settings))
     return out
 
 
@@ -175,7 +151,7 @@ def robustness_tests(
             r.effect, r.lo, r.hi, r.paired, r.n_seeds = bootstrap_diff(
                 inst, ref, resamples=settings.resamples, confidence=settings.confidence, rng=rng
             )
-            r.verdict = _verdict(r.lo, r.hi)
+            r.verdict = verdict_of(r.lo, r.hi)
             tables = [inst.to_frame(), ref.to_frame()]  # _enough_seeds counts rows
             out.append(_enough_seeds(r, tables, settings))
     return out

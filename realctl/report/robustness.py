@@ -183,13 +183,7 @@ def claims(res: Results, settings: claims_mod.Settings | None = None) -> list[cl
         r.effect, r.lo, r.hi, r.paired, r.n_seeds = claims_mod.bootstrap_diff(
             inst, base, resamples=settings.resamples, confidence=settings.confidence, rng=rng
         )
-        r.verdict = (
-            claims_mod.HOLDS
-            if r.lo > 0
-            else claims_mod.CONTRADICTED
-            if r.hi < 0
-            else claims_mod.NOT_SHOWN
-        )
+        r.verdict = claims_mod.verdict_of(r.lo, r.hi)
         # a "table" per curve of the right length is all _enough_seeds looks at
         out.append(claims_mod._enough_seeds(r, [inst, base], settings))
     return out
