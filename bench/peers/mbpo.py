@@ -90,6 +90,16 @@ def config(env: str, seed: int, steps: int, eval_every: int) -> omegaconf.DictCo
     return cfg
 
 
+def cpu_kind() -> str:
+    """The CPU kind timings are named by: AMX, AVX-512 BF16 or neither (from /proc/cpuinfo)."""
+    try:
+        flags = set(Path("/proc/cpuinfo").read_text().split())
+    except OSError:
+        return os.uname().machine
+    kind = "AMX" if "amx_bf16" in flags else "AVX512+BF16" if "avx512_bf16" in flags else "AVX2"
+    return f"{os.uname().machine} {kind}"
+
+
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--env", choices=sorted(ENVS), default="pendulum")
@@ -139,7 +149,7 @@ def main(argv: list[str] | None = None) -> None:
         "eval_episodes": EVAL_EPISODES,
         "config": omegaconf.OmegaConf.to_container(cfg, resolve=False),
         "versions": {"mbrl": mbrl.__version__, "torch": torch.__version__},
-        "cpu": os.uname().machine,
+        "cpu": cpu_kind(),
     }
     out.with_suffix(".json").write_text(json.dumps(meta, indent=1, default=str))
     print(f"wrote {out}")
