@@ -126,6 +126,26 @@ class ContinuousEnv(Protocol):
         ...
 
 
+class SteppedEnv(ContinuousEnv, Protocol):
+    """A `ContinuousEnv` whose true dynamics step in one numpy batch with per-row physical
+    parameters (CartPole, Pendulum): what a learner on the true env with randomised physics
+    needs (`real.domain_randomization`). States (B, state_dim) float64 as `reset_states`."""
+
+    def observe(self, state: np.ndarray) -> np.ndarray:
+        """(B, state_dim) true-env states -> (B, obs_dim) float32 observations."""
+        ...
+
+    def step(
+        self,
+        state: np.ndarray,
+        action: np.ndarray,
+        params: Mapping[str, np.ndarray | float] | None = None,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """One step of the batch: the policy's raw actions (B,) -> (next states, reward (B,),
+        terminated (B,) bool); ``params`` as in `rollout_returns`."""
+        ...
+
+
 _LOADED: dict[str, ContinuousEnv] = {}
 
 
@@ -353,8 +373,8 @@ class _Gym:
 
 
 class CartPoleEnv(_Gym):
-    """CartPole-v1 (`ContinuousEnv`): gymnasium's physics and termination, its native vector
-    env for the nominal evaluation, `cartpole_step_np` for shifted physics."""
+    """CartPole-v1 (`ContinuousEnv`, `SteppedEnv`): gymnasium's physics and termination, its
+    native vector env for the nominal evaluation, `cartpole_step_np` for shifted physics."""
 
     def termination(self, next_obs: torch.Tensor) -> torch.Tensor:
         return (next_obs[:, 0].abs() > CP_X_LIMIT) | (next_obs[:, 2].abs() > CP_THETA_LIMIT)
@@ -368,6 +388,13 @@ class CartPoleEnv(_Gym):
     def reset_states(self, n: int, rng: np.random.Generator) -> np.ndarray:
         return rng.uniform(-0.05, 0.05, size=(n, 4))
 
+    def observe(self, state: np.ndarray) -> np.ndarray:
+        return state.astype(np.float32)
+
+    def step(self, state, action, params=None):
+        nxt, term = cartpole_step_np(state, np.asarray(action).astype(np.int64), params)
+        return nxt, np.ones(len(state)), term
+
     @torch.no_grad()
     def rollout_returns(self, act, init, params=None, device="cpu") -> np.ndarray:
         n = init.shape[0]
@@ -375,10 +402,9 @@ class CartPoleEnv(_Gym):
         state = np.array(init, dtype=np.float64)
         alive = np.ones(n, dtype=bool)
         for _ in range(self.spec.time_limit):
-            obs = torch.as_tensor(state.astype(np.float32), device=device)
-            a = act(obs).reshape(-1).cpu().numpy().astype(np.int64)
-            state, term = cartpole_step_np(state, a, params)
-            returns += alive
+            obs = torch.as_tensor(self.observe(state), device=device)
+            state, reward, term = self.step(state, act(obs).reshape(-1).cpu().numpy(), params)
+            returns += reward * alive  # 1 per step up to and including the terminating one
             alive &= ~term
             if not alive.any():
                 break
@@ -410,9 +436,9 @@ class CartPoleEnv(_Gym):
 
 
 class PendulumEnv(_Gym):
-    """Pendulum-v1 (`ContinuousEnv`): no termination (the 200-step limit ends an episode);
-    `pendulum_step_np`, gymnasium's dynamics in numpy, for every true-env rollout (gymnasium has
-    no native vector Pendulum). A true-env state is (theta, theta_dot)."""
+    """Pendulum-v1 (`ContinuousEnv`, `SteppedEnv`): no termination (the 200-step limit ends an
+    episode); `pendulum_step_np`, gymnasium's dynamics in numpy, for every true-env rollout
+    (gymnasium has no native vector Pendulum). A true-env state is (theta, theta_dot)."""
 
     def termination(self, next_obs: torch.Tensor) -> torch.Tensor:
         return torch.zeros(next_obs.shape[0], dtype=torch.bool, device=next_obs.device)
@@ -429,15 +455,22 @@ class PendulumEnv(_Gym):
         th = rng.uniform(-np.pi, np.pi, size=n)
         return np.stack([th, rng.uniform(-1.0, 1.0, size=n)], axis=1)
 
+    def observe(self, state: np.ndarray) -> np.ndarray:
+        return pendulum_obs_np(state[:, 0], state[:, 1])
+
+    def step(self, state, action, params=None):
+        u = np.asarray(action).reshape(-1).astype(np.float64)
+        th, thdot, reward = pendulum_step_np(state[:, 0], state[:, 1], u, params)
+        return np.stack([th, thdot], axis=1), reward, np.zeros(len(state), dtype=bool)
+
     @torch.no_grad()
     def rollout_returns(self, act, init, params=None, device="cpu") -> np.ndarray:
         returns = np.zeros(init.shape[0], dtype=np.float64)
-        th, thdot = np.array(init[:, 0], dtype=np.float64), np.array(init[:, 1], dtype=np.float64)
+        state = np.array(init[:, :2], dtype=np.float64)
         for _ in range(self.spec.time_limit):
-            obs = torch.as_tensor(pendulum_obs_np(th, thdot), device=device)
-            u = act(obs).reshape(-1).cpu().numpy().astype(np.float64)
-            th, thdot, r = pendulum_step_np(th, thdot, u, params)
-            returns += r
+            obs = torch.as_tensor(self.observe(state), device=device)
+            state, reward, _ = self.step(state, act(obs).reshape(-1).cpu().numpy(), params)
+            returns += reward
         return returns
 
     @torch.no_grad()
