@@ -4,7 +4,7 @@ sweep as REAL and the baseline.
 
     .venv/bin/python bench/peers/domain_rand.py run --env pendulum --kind uniform --seeds 0-4
     .venv/bin/python bench/peers/domain_rand.py run --env cartpole --kind epopt --seeds 0-4
-    .venv/bin/python bench/peers/domain_rand.py table --env pendulum      # + REAL, baseline
+    .venv/bin/python bench/peers/table.py --env pendulum    # beside REAL and the baseline
 
 Runs in the project's own environment (it needs nothing but realctl). The main player's
 settings are the REAL cell's of the grid at ``--profile`` (default `paper`): the same
@@ -19,10 +19,7 @@ enter the update after 20 warm-up iterations on all of them (``--epopt-eps``, ``
 `run` writes per seed bench/out/peers/dr_<env>_<kind>_s<seed>.csv (iteration, env_samples,
 return: the nominal evaluation, REAL's protocol) and .json (the sweep's statistics by
 `real.robustness.sweep_stats`, every point's mean return, the settings, seconds, CPU kind).
-`table` reads those and the store's robustness results of the grid's REAL eps=0 and baseline
-runs (`realctl robustness` must have run) and writes the table of `realctl robustness`
-(`realctl.report.robustness.table`: mean ± std over seeds of each seed's statistic) with the
-peer's rows beside them: docs/figures/peers/robust_<env>.md and .csv by default.
+`bench/peers/table.py` puts them beside REAL and the baseline.
 """
 
 from __future__ import annotations
@@ -35,8 +32,6 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
-import pandas as pd
 import torch
 
 HERE = Path(__file__).resolve().parent
@@ -137,77 +132,26 @@ def run_seed(args: argparse.Namespace, seed: int) -> Path:
     return stem
 
 
-def peer_runs(env: str, out: Path) -> pd.DataFrame:
-    """One row per peer seed in `realctl.report.robustness.Results.runs`' layout."""
-    rows = []
-    for path in sorted(out.glob(f"dr_{env}_*_s*.json")):
-        doc = json.loads(path.read_text())
-        rows.append(
-            {"run_id": path.stem, "variant": doc["label"], "eps": np.nan, "seed": doc["seed"]}
-            | doc["stats"]
-        )
-    return pd.DataFrame(rows)
-
-
-def table(args: argparse.Namespace) -> None:
-    from realctl.cli.common import resolve_tracking_uri
-    from realctl.report import robustness as rr
-    from realctl.robustness import load_results
-
-    exps = _experiments(args.config)
-    rcfg = exps.robustness(args.env, args.profile)
-    res = load_results(resolve_tracking_uri(args.tracking_uri), args.env, args.profile, rcfg)
-    if res.empty:
-        raise SystemExit(
-            f"no robustness results for {args.env}/{args.profile} in the store: "
-            f"run `realctl robustness --grid {args.env} --profile {args.profile}` first"
-        )
-    ours = res.runs[(res.runs["variant"] == "mean") | np.isclose(res.runs["eps"], 0.0)]
-    peers = peer_runs(args.env, args.out)
-    if peers.empty:
-        raise SystemExit(f"no peer results dr_{args.env}_*.json under {args.out}")
-    import dataclasses
-
-    both = dataclasses.replace(res, runs=pd.concat([ours, peers], ignore_index=True))
-    tab = rr.table(both)
-    dest = args.table_out
-    dest.mkdir(parents=True, exist_ok=True)
-    tab.to_csv(dest / f"robust_{args.env}.csv", index=False)
-    md = rr.markdown_table(tab)
-    (dest / f"robust_{args.env}.md").write_text(md + "\n")
-    print(md)
-
-
 def main(argv: list[str] | None = None) -> None:
     from realctl.grid import parse_seeds
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
-    for name in ("run", "table"):
-        p = sub.add_parser(name)
-        p.add_argument("--env", choices=ENVS, required=True)
-        p.add_argument("--profile", default="paper")
-        p.add_argument("--config", type=Path, help="experiments.toml (default: realctl's)")
-        p.add_argument("--out", type=Path, default=OUT, help="the peer's results")
-        if name == "run":
-            p.add_argument("--kind", choices=sorted(KINDS), default="uniform")
-            p.add_argument("--seeds", default="0-4")
-            p.add_argument("--epopt-eps", type=float, default=0.1)
-            p.add_argument("--warmup", type=int, default=20)
-            p.add_argument("--iterations", type=int, help="default: the profile's")
-            p.add_argument("--steps-per-iter", type=int, help="default: imagined_steps")
-        else:
-            p.add_argument(
-                "--tracking-uri", help="default: $MLFLOW_TRACKING_URI, else sqlite:///mlflow.db"
-            )
-            p.add_argument("--table-out", type=Path, default=ROOT / "docs" / "figures" / "peers")
+    p = sub.add_parser("run", help="train seeds and evaluate each on the robustness sweep")
+    p.add_argument("--env", choices=ENVS, required=True)
+    p.add_argument("--profile", default="paper")
+    p.add_argument("--config", type=Path, help="experiments.toml (default: realctl's)")
+    p.add_argument("--out", type=Path, default=OUT, help="where the per-seed files go")
+    p.add_argument("--kind", choices=sorted(KINDS), default="uniform")
+    p.add_argument("--seeds", default="0-4")
+    p.add_argument("--epopt-eps", type=float, default=0.1)
+    p.add_argument("--warmup", type=int, default=20)
+    p.add_argument("--iterations", type=int, help="default: the profile's")
+    p.add_argument("--steps-per-iter", type=int, help="default: imagined_steps")
     args = ap.parse_args(argv)
     torch.set_num_threads(1)
-    if args.cmd == "run":
-        for seed in parse_seeds(args.seeds, "--seeds"):
-            run_seed(args, seed)
-    else:
-        table(args)
+    for seed in parse_seeds(args.seeds, "--seeds"):
+        run_seed(args, seed)
 
 
 if __name__ == "__main__":
