@@ -81,8 +81,15 @@ def report_all(
     grids: Sequence[str] | None = None,
     beside: Sequence[str] = (),
     kinds: Sequence[str] = (),
+    seeds: Sequence[int] | None = None,
+    confirm: Sequence[int] = (),
 ) -> AllOutcome:
     """Every figure with runs in the store, summary, claims and REPORT.md under ``out``.
+
+    ``seeds``: report only the runs of these seeds, in every figure, table and claim
+    (`collect.only_seeds`); None: every seed in the store. ``confirm``: fresh seeds on which
+    REPORT.md tests the claims again, beside ``seeds`` and on both (`realctl.report.
+    confirmation`), for this profile and each ``beside`` one (needs ``seeds``).
 
     ``grids``: report only these (curve grids of `REPORT_GRIDS` and ablation grids): their
     figures, claims and robustness, and no "skipped" notes or claim rows for the others; None
@@ -93,6 +100,33 @@ def report_all(
     Raises `provenance.MixedConfigError` if a curve mixes configs, and `collect.NoRunsError` if
     a ``beside`` profile has no runs, both before writing anything.
     """
+    if confirm and seeds is None:
+        raise col.ReportError("--confirm needs --seeds: the original seeds to confirm")
+    if set(confirm) & set(seeds or ()):
+        raise col.ReportError("--confirm: the fresh seeds overlap --seeds")
+    with col.only_seeds(seeds):
+        return _report_all(
+            tracking_uri, profile, out, band=band, config=config, settings=settings,
+            report_version=report_version, grids=grids, beside=beside, kinds=kinds,
+            seeds=seeds, confirm=confirm,
+        )  # fmt: skip
+
+
+def _report_all(
+    tracking_uri: str,
+    profile: str,
+    out: Path,
+    *,
+    band: str,
+    config: Path | None,
+    settings: claims_mod.Settings | None,
+    report_version: str | None,
+    grids: Sequence[str] | None,
+    beside: Sequence[str],
+    kinds: Sequence[str],
+    seeds: Sequence[int] | None,
+    confirm: Sequence[int],
+) -> AllOutcome:
     if report_version is None:
         from realctl.api import code_version
 
@@ -189,6 +223,13 @@ def report_all(
     ]
 
     kinds_md = _kinds_section(tracking_uri, plan, out, config, settings, report_version, res)
+    confirm_md = (
+        _confirm_section(
+            tracking_uri, [profile, *beside], seeds, confirm, out, settings, report_version, res
+        )
+        if confirm and seeds is not None
+        else ""
+    )
 
     description = _description(config, profile)
     grid_entries = [
@@ -224,11 +265,39 @@ def report_all(
         aggregate=aggregate_md,
         beside="\n\n".join(beside_md),
         kinds=kinds_md,
+        confirmation=confirm_md,
+        seeds=seeds,
     )
     report = out / "REPORT.md"
     report.write_text(text)
     res.written.append(report)
     return res
+
+
+def _confirm_section(
+    tracking_uri: str,
+    profiles: Sequence[str],
+    original: Sequence[int],
+    fresh: Sequence[int],
+    out: Path,
+    settings: claims_mod.Settings,
+    version: str,
+    res: AllOutcome,
+) -> str:
+    """REPORT.md's section on the claims at fresh seeds (`realctl.report.confirmation`), for
+    every profile whose grids have runs there; its tables ``confirm_<profile>.csv``."""
+    from realctl.report import confirmation as conf
+
+    found = [
+        conf.run_confirm(tracking_uri, p, original, fresh, out, settings, report_version=version)
+        for p in profiles
+    ]
+    for got in found:
+        res.written += got.paths
+    rows = [r for got in found for r in got.rows]
+    if not rows:
+        return ""
+    return conf.markdown_section(rows, original, fresh)
 
 
 def kinds_plan(

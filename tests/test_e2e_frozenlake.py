@@ -360,3 +360,31 @@ def test_report_kind_tests_a_kind_against_its_base_profile(smoke_store):
     )
     again = pd.read_csv(smoke_store / "ak" / f"{name}.csv")
     assert again["effect"].tolist() == got["effect"].tolist()
+
+
+def test_report_all_on_chosen_seeds_with_a_confirmation_on_others(smoke_store):
+    """`report all --seeds 0 --confirm 1`: every table at seed 0 only; the claims again at seed
+    1 and at both in REPORT.md's confirmation section and confirm_smoke.csv."""
+    import pandas as pd
+
+    uri = f"sqlite:///{smoke_store / 'mlflow.db'}"
+    out = smoke_store / "confirm"
+    args = ["report", "all", "--profile", "smoke", "--tracking-uri", uri, "--out", str(out)]
+    res = cli.invoke(app, [*args, "--seeds", "0", "--confirm", "1"])
+    assert res.exit_code == 0, res.output
+    text = (out / "REPORT.md").read_text()
+    assert "of seeds 0 (1) only" in text.split("## Claims")[0]
+    assert "## Confirmation on fresh seeds 1" in text
+    assert set(pd.read_csv(out / "summary.csv")["n_seeds"]) == {1}
+    assert set(pd.read_csv(out / "fig2.csv")["n_seeds"]) == {1}
+    got = pd.read_csv(out / "confirm_smoke.csv", dtype={"seeds": str, "n_seeds": str})
+    fl = got[got["grid"] == "frozenlake"]
+    assert set(fl["id"]) >= {"frozenlake-eps0", "frozenlake-cosine"}
+    assert list(fl["seeds"].iloc[:3]) == ["0", "1", "0,1"]
+    assert (out / "confirm_smoke.provenance.json").exists()
+    # without the seeds to confirm, or overlapping them: one line, nothing written
+    for bad in (["--confirm", "1"], ["--seeds", "0-1", "--confirm", "1"]):
+        res = cli.invoke(app, [*args[:-1], str(out / "bad"), *bad])
+        assert res.exit_code != 0 and "--confirm" in res.output
+        assert len(res.output.strip().splitlines()) == 1, res.output
+        assert not (out / "bad").exists()

@@ -43,6 +43,15 @@ from realctl.cli.common import (
 from realctl.report import registry as figure_registry
 from realctl.report.registry import FigureSpec
 
+SeedsOpt = Annotated[
+    str | None,
+    typer.Option(
+        help="Only the runs of these seeds (0-9 or 0,3,5), in every figure, table and claim "
+        "(default: every seed in the store).",
+        show_default=False,
+    ),
+]
+
 # Imports inside the commands are local for start-up time (realctl/cli/__init__.py).
 
 if TYPE_CHECKING:
@@ -318,6 +327,7 @@ def claims(
     early_fraction: EarlyOpt = None,
     margin: MarginOpt = None,
     min_seeds: MinSeedsOpt = None,
+    seeds: SeedsOpt = None,
     tracking_uri: TrackingOpt = None,
 ) -> None:
     """Test the thesis's claims on the stored runs: effect, interval and verdict per claim.
@@ -325,14 +335,21 @@ def claims(
     Writes <out>/claims.csv (default figures/<profile>). The test, k, resamples and RNG seed are
     printed with the results.
     """
+    from realctl.grid import GridError, parse_seeds
     from realctl.report import claims as claims_mod
+    from realctl.report.collect import only_seeds
     from realctl.report.tables import write_claims
 
     settings = _settings(resamples, rng_seed, early_fraction, margin, min_seeds)
+    try:
+        seeds_t = parse_seeds(seeds, "--seeds") if seeds is not None else None
+    except GridError as err:
+        raise fail(str(err)) from None
     uri = None
     try:
         uri, profile = resolve_multi_grid_store(tracking_uri, profile, require_runs=True)
-        res = write_claims(uri, profile, out or Path("figures") / profile, settings)
+        with only_seeds(seeds_t):
+            res = write_claims(uri, profile, out or Path("figures") / profile, settings)
     except read_errors() as exc:
         raise fail(error_line(exc, uri, None, profile)) from None
     typer.echo(claims_mod.format_text(res.results, settings))
@@ -550,13 +567,24 @@ def all_(
             show_default=False,
         ),
     ] = None,
+    seeds: SeedsOpt = None,
+    confirm: Annotated[
+        str | None,
+        typer.Option(
+            help="Fresh seeds (e.g. 10-19) on which REPORT.md tests the claims again, beside "
+            "--seeds and on both: replicated or not (docs/studies/confirmation.md).",
+            show_default=False,
+        ),
+    ] = None,
 ) -> None:
     """Every figure (PNG + PDF + CSV) for the grids in the store, summary, claims, REPORT.md."""
-    from realctl.grid import GridError
+    from realctl.grid import GridError, parse_seeds
     from realctl.report_all import report_all
 
     try:
         names = report_grid_names(grids, config)
+        seeds_t = parse_seeds(seeds, "--seeds") if seeds is not None else None
+        fresh = parse_seeds(confirm, "--confirm") if confirm is not None else ()
     except GridError as err:
         raise fail(str(err)) from None
     uri = None
@@ -571,6 +599,8 @@ def all_(
             beside=tuple(beside or ()),
             grids=names,
             kinds=tuple(kind or ()),
+            seeds=seeds_t,
+            confirm=fresh,
         )
     except GridError as err:
         raise fail(str(err)) from None

@@ -9,8 +9,10 @@ from __future__ import annotations
 
 import json
 import tempfile
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from concurrent.futures import ThreadPoolExecutor
+from contextlib import contextmanager
+from contextvars import ContextVar
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -101,8 +103,30 @@ def _quote(value: str) -> str:
     return f"'{value}'"
 
 
+# The seeds a report is restricted to (`only_seeds`), None for every seed: read by
+# `_search_runs`, through which every read of runs passes (histories, records, robustness).
+_SEEDS: ContextVar[frozenset[int] | None] = ContextVar("realctl_report_seeds", default=None)
+
+
+@contextmanager
+def only_seeds(seeds: Iterable[int] | None) -> Iterator[None]:
+    """Within the block, every read of runs here (`collect`, `run_records`, `list_runs`,
+    `realctl.robustness.load_results`, ...) sees only the runs of ``seeds`` (None: all), so a
+    report restricted to seeds 0-9 is restricted in every figure, table and claim alike."""
+    token = _SEEDS.set(None if seeds is None else frozenset(int(s) for s in seeds))
+    try:
+        yield
+    finally:
+        _SEEDS.reset(token)
+
+
+def _run_seed(run: Run) -> int:
+    return int(run.data.tags.get(schema.TAG_SEED, run.data.params.get("seed", -1)))
+
+
 def _search_runs(client: Any, grid: str, profile: str, statuses: Sequence[str] | None) -> list[Run]:
-    """Every run of experiment ``"<grid>/<profile>"`` carrying realctl's tags, paged through."""
+    """Every run of experiment ``"<grid>/<profile>"`` carrying realctl's tags, paged through
+    (only those of the seeds of an enclosing `only_seeds`)."""
     exp = client.get_experiment_by_name(schema.experiment_name(grid, profile))
     if exp is None:
         return []
@@ -125,10 +149,13 @@ def _search_runs(client: Any, grid: str, profile: str, statuses: Sequence[str] |
         if not token:
             break
     keep = set(statuses) if statuses is not None else None
+    seeds = _SEEDS.get()
     return [
         r
         for r in runs
-        if schema.TAG_VARIANT in r.data.tags and (keep is None or r.info.status in keep)
+        if schema.TAG_VARIANT in r.data.tags
+        and (keep is None or r.info.status in keep)
+        and (seeds is None or _run_seed(r) in seeds)
     ]
 
 
@@ -154,7 +181,7 @@ def _run_fields(run: Run) -> dict:
         "env": tags.get(schema.TAG_ENV, run.data.params.get("env")),
         "variant": tags[schema.TAG_VARIANT],
         "eps": np.nan if eps is None else eps,
-        "seed": int(tags.get(schema.TAG_SEED, run.data.params.get("seed", -1))),
+        "seed": _run_seed(run),
         "status": run.info.status,
         "start_time": run.info.start_time,
         "cell": tags.get(schema.TAG_CELL),

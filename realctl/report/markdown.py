@@ -78,6 +78,8 @@ def render(
     beside: str = "",
     sources: str = "",
     kinds: str = "",
+    confirmation: str = "",
+    seeds: Sequence[int] | None = None,
 ) -> str:
     generated = generated or _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M UTC")
     L: list[str] = []
@@ -96,7 +98,8 @@ def render(
     origin = sources or f"from `{shown_uri(tracking_uri)}`"
     L.append(
         f"Generated {generated} by realctl `{report_version}` {origin}. "
-        f"Curves: mean over seeds, band = {band} over seeds. Only FINISHED runs are used."
+        f"Curves: mean over seeds, band = {band} over seeds. Only FINISHED runs are used"
+        + (f", of seeds {seeds_text(sorted(seeds))} only." if seeds is not None else ".")
     )
     L.append("")
 
@@ -111,6 +114,9 @@ def render(
         L.append("")
     if kinds:  # `report_all._kinds_section`: adversary kinds against their base profiles
         L.append(kinds)
+        L.append("")
+    if confirmation:  # `realctl.report.confirmation.markdown_section`: the claims on fresh seeds
+        L.append(confirmation)
         L.append("")
 
     L.append("## Figures")
