@@ -78,3 +78,22 @@ def test_domain_rand_script_writes_what_the_table_reads(tmp_path: Path):
         ("PPO + DR (EPOpt)", 3, [400, 800])
     ]
     assert robust.loc[0, "mean"] == doc["stats"]["mean"]
+
+
+def test_curve_frame_averages_seeds_per_evaluation_and_plots():
+    from matplotlib.figure import Figure
+
+    t = _module("table")
+    curves = [
+        t.Curve("A", 0, np.array([10, 20, 30]), np.array([1.0, 2.0, 3.0])),
+        t.Curve("A", 1, np.array([14, 24]), np.array([3.0, 4.0])),  # one evaluation fewer
+    ]
+    f = t.curve_frame(curves)
+    assert f[["i", "samples", "mean", "n_seeds"]].values.tolist() == [
+        [1, 12.0, 2.0, 2],
+        [2, 22.0, 3.0, 2],
+        [3, 30.0, 3.0, 1],
+    ]
+    assert f["std"].iloc[0] == pytest.approx(np.std([1.0, 3.0], ddof=1))
+    ax = Figure().add_subplot()
+    assert t.plot_curves(ax, f, 2.5) is ax and ax.get_xscale() == "log"

@@ -15,6 +15,8 @@ docs/figures/peers):
   that reach it, with how many do; the final return (mean of the last 10 evaluations, mean ±
   std over seeds); and the robustness sweep's mean and worst case where the method's policy was
   evaluated on it.
+- ``peers_<env>.png/.pdf`` and ``peers_<env>_curves.csv``: nominal return against real samples
+  (log scale), mean and std band over seeds per method (`curve_frame`, `plot_curves`).
 - ``robust_<env>.md/.csv``: `realctl robustness`'s table (`realctl.report.robustness.table`)
   of REAL eps=0 and the baseline with the peer's rows added, every row from the same evaluator.
 """
@@ -93,6 +95,44 @@ def summary(curves: list[Curve], robust: pd.DataFrame, threshold: float) -> pd.D
             }
         )
     return pd.DataFrame(rows)
+
+
+def curve_frame(curves: list[Curve]) -> pd.DataFrame:
+    """Per method and evaluation index: mean real samples, mean and std of the return over
+    the seeds that have that evaluation (columns method, i, samples, mean, std, n_seeds)."""
+    rows = []
+    for method in dict.fromkeys(c.method for c in curves):
+        cs = [c for c in curves if c.method == method]
+        for i in range(max(len(c.returns) for c in cs)):
+            have = [c for c in cs if i < len(c.returns)]
+            r = np.array([c.returns[i] for c in have], dtype=float)
+            rows.append(
+                {
+                    "method": method,
+                    "i": i + 1,
+                    "samples": float(np.mean([c.samples[i] for c in have])),
+                    "mean": float(r.mean()),
+                    "std": float(r.std(ddof=1)) if len(r) > 1 else 0.0,
+                    "n_seeds": len(r),
+                }
+            )
+    return pd.DataFrame(rows)
+
+
+def plot_curves(ax, frame: pd.DataFrame, threshold: float, title: str = ""):
+    """Return against real samples per method of `curve_frame`, the threshold dashed; -> ax."""
+    from realctl.report.plots import label_ax, style_ax
+
+    for method, g in frame.groupby("method", sort=False):
+        (line,) = ax.plot(g["samples"], g["mean"], label=method, linewidth=1.4)
+        ax.fill_between(
+            g["samples"], g["mean"] - g["std"], g["mean"] + g["std"], alpha=0.15,
+            color=line.get_color(), linewidth=0,
+        )  # fmt: skip
+    ax.axhline(threshold, color="0.4", linestyle="--", linewidth=0.8)
+    ax.set_xscale("log")
+    style_ax(ax)
+    return label_ax(ax, xlabel="real samples", ylabel="return (nominal physics)", title=title)
 
 
 def _num(x: float, digits: int = 4) -> str:
@@ -225,8 +265,9 @@ def main(argv: list[str] | None = None) -> None:
         }
     )
     threshold = THRESHOLDS[args.env]
+    every = store_curves(uri, args.env, args.profile) + curves
     tab = summary(
-        store_curves(uri, args.env, args.profile) + curves,
+        every,
         pd.concat([our_robust, peer_robust], ignore_index=True),
         threshold,
     )
@@ -234,6 +275,17 @@ def main(argv: list[str] | None = None) -> None:
     tab.to_csv(args.dest / f"peers_{args.env}.csv", index=False)
     md = summary_markdown(tab, threshold)
     (args.dest / f"peers_{args.env}.md").write_text(md + "\n")
+    frame = curve_frame(every)
+    frame.to_csv(args.dest / f"peers_{args.env}_curves.csv", index=False)
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(6.4, 4.0), layout="constrained")
+    from realctl.report.figures import ENV_TITLES
+
+    title = f"{ENV_TITLES.get(args.env, args.env)}: REAL beside its peers"
+    plot_curves(fig.add_subplot(), frame, threshold, title)
+    for ext in ("png", "pdf"):
+        fig.savefig(args.dest / f"peers_{args.env}.{ext}", dpi=150)
     rob_tab.to_csv(args.dest / f"robust_{args.env}.csv", index=False)
     (args.dest / f"robust_{args.env}.md").write_text(rob_md + "\n")
     print(md, "", rob_md, sep="\n")
