@@ -97,3 +97,16 @@ def test_curve_frame_averages_seeds_per_evaluation_and_plots():
     assert f["std"].iloc[0] == pytest.approx(np.std([1.0, 3.0], ddof=1))
     ax = Figure().add_subplot()
     assert t.plot_curves(ax, f, 2.5) is ax and ax.get_xscale() == "log"
+
+
+def test_an_mbpo_run_stopped_at_the_threshold_has_no_final_return(tmp_path: Path):
+    t = _module("table")
+    pd.DataFrame(
+        {"env_samples": [6000, 7000], "return": [-900.0, -240.0], "seconds": [1, 2]}
+    ).to_csv(tmp_path / "mbpo_pendulum_s0.csv", index=False)
+    (tmp_path / "mbpo_pendulum_s0.json").write_text(json.dumps({"stopped_at_threshold": True}))
+    curves, robust = t.peer_files("pendulum", tmp_path)
+    assert [(c.method, c.seed, c.to_the_end) for c in curves] == [("MBPO (mbrl-lib)", 0, False)]
+    row = t.summary(curves, robust, -250.0).iloc[0]
+    assert row["reach_median"] == 7000 and math.isnan(row["final_mean"])
+    assert "| MBPO (mbrl-lib) |" in t.summary_markdown(t.summary(curves, robust, -250.0), -250.0)

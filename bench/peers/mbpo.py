@@ -25,6 +25,9 @@ old gym's `gym.env.Box`, and gymnasium 0.26's Box takes no lists); the dynamics 
 instantiated non-recursively (`_recursive_: false`, hydra 1.0's behaviour: hydra 1.3 would
 build its activation before the model sees its config).
 
+``--stop-at R`` ends the run at the first evaluation with a mean return >= R (the samples to a
+threshold, as bench/peer_sb3.py scores SB3): its curve then has no final return.
+
 Writes ``--out`` (default bench/out/peers/mbpo_<env>_s<seed>.csv): env_samples, return (the
 mean of the 100 episodes), seconds; and a JSON beside it with the settings and versions.
 """
@@ -90,6 +93,10 @@ def config(env: str, seed: int, steps: int, eval_every: int) -> omegaconf.DictCo
     return cfg
 
 
+class Reached(Exception):
+    """Raised by the evaluation hook at ``--stop-at``: ends mbrl-lib's training loop."""
+
+
 def cpu_kind() -> str:
     """The CPU kind timings are named by: AMX, AVX-512 BF16 or neither (from /proc/cpuinfo)."""
     try:
@@ -107,6 +114,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--steps", type=int, help="real samples (default: REAL's paper budget)")
     ap.add_argument("--eval-every", type=int, default=1000)
     ap.add_argument("--out", type=Path)
+    ap.add_argument("--stop-at", type=float, help="end at the first mean return >= this")
     args = ap.parse_args(argv)
     torch.set_num_threads(1)
     steps = args.steps or PAPER_BUDGET[args.env]
@@ -131,11 +139,17 @@ def main(argv: list[str] | None = None) -> None:
         ret = real_evaluate(args.env, act, EVAL_EPISODES, seed=10_000 * args.seed + len(rows))
         rows.append((n, float(np.mean(ret)), time.perf_counter() - start))
         print(f"mbpo {args.env} s{args.seed}: {n} samples, return {rows[-1][1]:.1f}", flush=True)
+        if args.stop_at is not None and rows[-1][1] >= args.stop_at:
+            raise Reached
         return rows[-1][1]
 
     mbpo.evaluate = scored  # train() calls the module's evaluate after every epoch
+    stopped = False
     with tempfile.TemporaryDirectory() as work:
-        mbpo.train(env, test_env, term_fn, cfg, silent=True, work_dir=work)
+        try:
+            mbpo.train(env, test_env, term_fn, cfg, silent=True, work_dir=work)
+        except Reached:
+            stopped = True
     with out.open("w", newline="") as f:
         w = csv.writer(f)
         w.writerow(["env_samples", "return", "seconds"])
@@ -147,6 +161,8 @@ def main(argv: list[str] | None = None) -> None:
         "steps": steps,
         "eval_every": args.eval_every,
         "eval_episodes": EVAL_EPISODES,
+        "stop_at": args.stop_at,
+        "stopped_at_threshold": stopped,
         "config": omegaconf.OmegaConf.to_container(cfg, resolve=False),
         "versions": {"mbrl": mbrl.__version__, "torch": torch.__version__},
         "cpu": cpu_kind(),

@@ -13,8 +13,8 @@ docs/figures/peers):
   samples to the first nominal evaluation at or above the threshold (CartPole 475, gymnasium's
   reward_threshold; Pendulum -250, the pre-registered PPO test's reach), median over the seeds
   that reach it, with how many do; the final return (mean of the last 10 evaluations, mean ±
-  std over seeds); and the robustness sweep's mean and worst case where the method's policy was
-  evaluated on it.
+  std over seeds; none for a run stopped at the threshold, MBPO's ``--stop-at``); and the
+  robustness sweep's mean and worst case where the method's policy was evaluated on it.
 - ``peers_<env>.png/.pdf`` and ``peers_<env>_curves.csv``: nominal return against real samples
   (log scale), mean and std band over seeds per method (`curve_frame`, `plot_curves`).
 - ``robust_<env>.md/.csv``: `realctl robustness`'s table (`realctl.report.robustness.table`)
@@ -62,6 +62,7 @@ class Curve:
     seed: int
     samples: np.ndarray
     returns: np.ndarray
+    to_the_end: bool = True  # False: stopped at the threshold, so no final return
 
 
 def summary(curves: list[Curve], robust: pd.DataFrame, threshold: float) -> pd.DataFrame:
@@ -78,7 +79,7 @@ def summary(curves: list[Curve], robust: pd.DataFrame, threshold: float) -> pd.D
         cs = [c for c in curves if c.method == method]
         reach = np.array([first_reach(c.samples, c.returns, threshold) for c in cs])
         hit = reach[np.isfinite(reach)]
-        final = np.array([np.mean(c.returns[-FINAL_WINDOW:]) for c in cs])
+        final = np.array([np.mean(c.returns[-FINAL_WINDOW:]) for c in cs if c.to_the_end])
         rob = robust[robust["method"] == method] if not robust.empty else robust
         rows.append(
             {
@@ -88,7 +89,7 @@ def summary(curves: list[Curve], robust: pd.DataFrame, threshold: float) -> pd.D
                 "budget": int(max(c.samples[-1] for c in cs)),
                 "reach_median": float(np.median(hit)) if len(hit) else math.inf,
                 "reached": int(len(hit)),
-                "final_mean": float(final.mean()),
+                "final_mean": float(final.mean()) if len(final) else math.nan,
                 "final_sd": float(final.std(ddof=1)) if len(final) > 1 else math.nan,
                 "sweep_mean": float(rob["mean"].mean()) if len(rob) else math.nan,
                 "sweep_worst": float(rob["worst"].mean()) if len(rob) else math.nan,
@@ -174,8 +175,16 @@ def peer_files(env: str, peers: Path) -> tuple[list[Curve], pd.DataFrame]:
     for path in sorted(peers.glob(f"mbpo_{env}_s*.csv")):
         c = pd.read_csv(path)
         seed = int(path.stem.rsplit("_s", 1)[1])
+        meta = path.with_suffix(".json")
+        stopped = meta.exists() and json.loads(meta.read_text()).get("stopped_at_threshold")
         curves.append(
-            Curve("MBPO (mbrl-lib)", seed, c["env_samples"].to_numpy(), c["return"].to_numpy())
+            Curve(
+                "MBPO (mbrl-lib)",
+                seed,
+                c["env_samples"].to_numpy(),
+                c["return"].to_numpy(),
+                to_the_end=not stopped,
+            )
         )
     return curves, pd.DataFrame(robust)
 
