@@ -247,7 +247,15 @@ def _report_all(
         )
         for g, d in data.items()
     ]
-    bundles = pd.concat([d.records["bundle"] for d in data.values()]) if data else pd.Series()
+    # Every run REPORT.md rests on: this profile's, the beside profiles' and each kind's two.
+    parts = [d.records["bundle"] for d in data.values()]
+    parts += [d.records["bundle"] for found in beside_data.values() for d in found.values()]
+    parts += [
+        col.run_records(tracking_uri, grid, p)["bundle"]
+        for kind, against, grid in plan
+        for p in (kind, against)
+    ]
+    bundles = pd.concat(parts) if parts else pd.Series()
     text = markdown.render(
         sources=markdown.sources_line(bundles),
         profile=profile,

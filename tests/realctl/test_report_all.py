@@ -363,11 +363,16 @@ def test_beside_states_another_profiles_claims_and_compares_it(store, tmp_path, 
     # Robustness results on the `authors` runs only, REAL 50 above the baseline at every
     # point: the section must report them under their own file names.
     _store_sweep_results(c, eid, "cartpole", "authors", real_up=50.0)
+    # Every run as if imported from a bundle, one per profile: REPORT.md names both sources.
+    for exp in c.search_experiments():
+        for run in c.search_runs([exp.experiment_id]):
+            c.set_tag(run.info.run_id, schema.TAG_BUNDLE, exp.name.split("/")[-1] + ".tar.gz")
     out = tmp_path / "figs"
     args = ["report", "all", "--tracking-uri", uri, "--profile", "paper", "--out", str(out)]
     res = runner.invoke(app, [*args, "--beside", "authors"])
     assert res.exit_code == 0, res.output
     text = (out / "REPORT.md").read_text()
+    assert "from the runs of 2 bundle(s) (`authors.tar.gz`, `paper.tar.gz`)" in text
     section = text.split("## Beside profile `authors`", 1)[1].split("\n## ", 1)[0]
     assert "### Robustness at `authors`" in section and "#### CartPole (`cartpole`)" in section
     assert "![robust_cartpole_authors](robust_cartpole_authors.png)" in section
