@@ -27,7 +27,6 @@ from __future__ import annotations
 import argparse
 import csv
 import json
-import os
 import sys
 import time
 from pathlib import Path
@@ -43,6 +42,7 @@ from real.domain_randomization import (  # noqa: E402
     run_domain_randomization,
     sweep_ranges,
 )
+from real.models.precision import cpu_kind  # noqa: E402  (what runs tag as realctl.cpu)
 from real.rng import Rngs  # noqa: E402
 from real.robustness import continuous_robustness  # noqa: E402
 from real.sink import MemorySink  # noqa: E402
@@ -50,16 +50,6 @@ from real.sink import MemorySink  # noqa: E402
 ENVS = ("cartpole", "pendulum")
 KINDS = {"uniform": "PPO + DR (uniform)", "epopt": "PPO + DR (EPOpt)"}
 OUT = ROOT / "bench" / "out" / "peers"
-
-
-def cpu_kind() -> str:
-    """AMX, AVX-512 BF16 or neither (AVX2), from /proc/cpuinfo: named beside every timing."""
-    try:
-        flags = set(Path("/proc/cpuinfo").read_text().split())
-    except OSError:
-        return os.uname().machine
-    kind = "AMX" if "amx_bf16" in flags else "AVX512+BF16" if "avx512_bf16" in flags else "AVX2"
-    return f"{os.uname().machine} {kind}"
 
 
 def _experiments(config: Path | None):

@@ -37,7 +37,6 @@ from __future__ import annotations
 import argparse
 import csv
 import json
-import os
 import sys
 import tempfile
 import time
@@ -55,6 +54,7 @@ import omegaconf  # noqa: E402
 import torch  # noqa: E402
 
 from real.continuous_envs import evaluate as real_evaluate  # noqa: E402
+from real.models.precision import cpu_kind  # noqa: E402  (what runs tag as realctl.cpu)
 
 # realctl env -> (gymnasium id in the peer's gymnasium, mbrl's termination function name)
 ENVS = {"pendulum": ("Pendulum-v1", "no_termination")}
@@ -95,16 +95,6 @@ def config(env: str, seed: int, steps: int, eval_every: int) -> omegaconf.DictCo
 
 class Reached(Exception):
     """Raised by the evaluation hook at ``--stop-at``: ends mbrl-lib's training loop."""
-
-
-def cpu_kind() -> str:
-    """The CPU kind timings are named by: AMX, AVX-512 BF16 or neither (from /proc/cpuinfo)."""
-    try:
-        flags = set(Path("/proc/cpuinfo").read_text().split())
-    except OSError:
-        return os.uname().machine
-    kind = "AMX" if "amx_bf16" in flags else "AVX512+BF16" if "avx512_bf16" in flags else "AVX2"
-    return f"{os.uname().machine} {kind}"
 
 
 def main(argv: list[str] | None = None) -> None:
