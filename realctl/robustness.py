@@ -198,9 +198,11 @@ def robustness_pass(
     echo: Callable[[str], None] = print,
     code_version: str = "",
     jobs: int = 1,
+    seeds: tuple[int, ...] | None = None,
 ) -> PassOutcome:
     """Evaluate every FINISHED cell of grid/profile not yet evaluated on the configured sweep,
-    ``jobs`` cells at once (1: in this process).
+    ``jobs`` cells at once (1: in this process). ``seeds`` replaces the grid's seeds, as
+    `realctl run --seeds` does (fresh seeds of a confirmation are outside the grid's list).
 
     Raises GridError for a bad sweep, StoreError if the store cannot be opened; a cell whose
     evaluation raises stops the pass with that error (cells stored before it stay stored).
@@ -212,7 +214,7 @@ def robustness_pass(
     c = store.open_store(tracking_uri)
     exp_id = store.experiment_id(c, schema.experiment_name(grid, profile))
     todo: list[tuple[str, Cell]] = []
-    for st in cell_states(c, exp_id, exps.cells(grid, profile)):
+    for st in cell_states(c, exp_id, exps.cells(grid, profile, seeds=seeds)):
         name = st.cell.name
         if st.status != "FINISHED":
             out.unfinished.append(name)

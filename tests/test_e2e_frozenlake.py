@@ -362,6 +362,28 @@ def test_report_kind_tests_a_kind_against_its_base_profile(smoke_store):
     assert again["effect"].tolist() == got["effect"].tolist()
 
 
+def test_robustness_on_seeds_outside_the_grid(tmp_path):
+    """`realctl robustness --seeds`: the fresh seeds of a confirmation (run with `run --seeds`,
+    outside the grid's list) are evaluated and reported only when named."""
+    import pandas as pd
+
+    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    base = ["--grid", "frozenlake", "--profile", "smoke", "--tracking-uri", uri]
+    res = cli.invoke(app, ["run", *base, "--variants", "mean", "--seeds", "7"])
+    assert res.exit_code == 0, res.output
+    out = tmp_path / "robust"
+    res = cli.invoke(app, ["robustness", *base, "--out", str(out)])
+    assert res.exit_code != 0 and "no FINISHED cells" in res.output  # the grid's seeds are 0-1
+    res = cli.invoke(app, ["robustness", *base, "--out", str(out), "--seeds", "7"])
+    assert res.exit_code == 0, res.output
+    assert "1 evaluated, 0 already done" in res.output
+    assert "frozenlake-mean-s7" in res.output
+    table = pd.read_csv(out / "robust_frozenlake.csv")
+    assert set(table["n_seeds"]) == {1}, table
+    res = cli.invoke(app, ["robustness", *base, "--out", str(out), "--seeds", "x"])
+    assert res.exit_code != 0 and "--seeds" in res.output
+
+
 def test_report_all_on_chosen_seeds_with_a_confirmation_on_others(smoke_store):
     """`report all --seeds 0 --confirm 1`: every table at seed 0 only; the claims again at seed
     1 and at both in REPORT.md's confirmation section and confirm_smoke.csv."""

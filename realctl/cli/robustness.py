@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Annotated
 
 import typer
 
@@ -19,7 +20,7 @@ from realctl.cli.common import (
     read_errors,
     resolve_tracking_uri,
 )
-from realctl.grid import GridError, load
+from realctl.grid import GridError, load, parse_seeds
 
 # Imports inside the commands are local for start-up time (realctl/cli/__init__.py).
 
@@ -32,6 +33,12 @@ def robustness(
     out: OutOpt = None,
     band: BandOpt = Band.std,
     jobs: JobsOpt = 0,
+    seeds: Annotated[
+        str | None,
+        typer.Option(
+            help="Seeds replacing the grid's: 0-2 or 0,3,5 (evaluated and reported; as for run)."
+        ),
+    ] = None,
 ) -> None:
     """Evaluate every FINISHED cell's final policy over the grid's sweep of physical parameters
     (the table robustness.<grid> of experiments.toml), store the results on each cell's run, and
@@ -39,7 +46,9 @@ def robustness(
 
     Resumes: a cell already evaluated on the same sweep is skipped; a changed sweep is stored
     beside the old one. --jobs cells are evaluated at once, each in a process of its own (1: one
-    after another in this process); the results are the same for any --jobs.
+    after another in this process); the results are the same for any --jobs. --seeds evaluates
+    the cells of those seeds instead of the grid's (e.g. the fresh seeds of a confirmation, run
+    with `realctl run --seeds`), and the written report covers those seeds only.
     """
     import os
 
@@ -54,6 +63,7 @@ def robustness(
     try:
         if jobs < 0:
             raise GridError("", "--jobs", f"must be >= 0, got {jobs}")
+        seeds_t = parse_seeds(seeds, "--seeds") if seeds is not None else None
         exps = load(config)
         rcfg = exps.robustness(grid, profile)
     except GridError as err:
@@ -68,7 +78,14 @@ def robustness(
         n_jobs = jobs or os.cpu_count() or 1
         typer.echo(f"robustness {grid}/{profile}: evaluating FINISHED cells, {n_jobs} at once")
         res = robustness_pass(
-            exps, grid, profile, uri, echo=typer.echo, code_version=version, jobs=n_jobs
+            exps,
+            grid,
+            profile,
+            uri,
+            echo=typer.echo,
+            code_version=version,
+            jobs=n_jobs,
+            seeds=seeds_t,
         )
         typer.echo(
             f"robustness {grid}/{profile} sweep {res.key}: {len(res.evaluated)} evaluated, "
@@ -77,15 +94,16 @@ def robustness(
         )
         if not res.evaluated and not res.skipped:
             raise fail(f"no FINISHED cells of {grid}/{profile} at {uri}; run the grid first")
-        rep = write_grid_report(
-            uri,
-            grid,
-            profile,
-            out or Path("figures") / profile,
-            rcfg,
-            band=band.value,
-            report_version=version,
-        )
+        with col.only_seeds(seeds_t):
+            rep = write_grid_report(
+                uri,
+                grid,
+                profile,
+                out or Path("figures") / profile,
+                rcfg,
+                band=band.value,
+                report_version=version,
+            )
     except (*read_errors(), StoreError) as exc:
         raise fail(str(exc).splitlines()[0] if str(exc) else type(exc).__name__) from None
     if rep is None:  # pragma: no cover - the pass just stored results
