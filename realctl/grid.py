@@ -424,16 +424,25 @@ def study_files(config_path: Path) -> list[Path]:
     return sorted((config_path.parent / STUDIES).glob("*.toml"))
 
 
-def _read_toml(path: Path) -> dict[str, Any]:
-    source = str(path)
+def _read_text(path: Path) -> str:
     try:
-        text = path.read_text()
+        return path.read_text()
     except OSError as err:
-        raise GridError(source, "", f"cannot read: {err.strerror or err}") from None
+        raise GridError(str(path), "", f"cannot read: {err.strerror or err}") from None
+
+
+def _parse_toml(source: str, text: str) -> dict[str, Any]:
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
         raise GridError(source, "", f"TOML syntax error: {err}") from None
+
+
+# Parsed configs by their files' contents: a report reads the config several times, and a parse
+# validates every grid under every profile (~2 s with the studies' profiles). Experiments is
+# frozen and nothing mutates its tables, so one parse serves every caller of the same text.
+_PARSED: dict[tuple[tuple[str, str], ...], Experiments] = {}
+_PARSED_MAX = 8
 
 
 def load(config: Path | None = None) -> Experiments:
@@ -441,24 +450,36 @@ def load(config: Path | None = None) -> Experiments:
     beside it (`study_files`): the profiles of studies (PPO tests, precision, adversary kinds,
     member diversity), which run by name like the config's own. A study holds profiles only; a
     profile defined twice is an error naming both files, and an error in a study's profile
-    names the study's file."""
+    names the study's file. The same files' text parses once per process."""
     path = default_config_path(config)
-    source = str(path)
-    raw = _read_toml(path)
+    texts = tuple((str(p), _read_text(p)) for p in (path, *study_files(path)))
+    hit = _PARSED.get(texts)
+    if hit is not None:
+        return hit
+    exps = _load(texts)
+    if len(_PARSED) >= _PARSED_MAX:
+        _PARSED.pop(next(iter(_PARSED)))
+    _PARSED[texts] = exps
+    return exps
+
+
+def _load(texts: tuple[tuple[str, str], ...]) -> Experiments:
+    (source, text), studies = texts[0], texts[1:]
+    raw = _parse_toml(source, text)
     origin: dict[str, str] = {}
-    for study in study_files(path):
-        extra = _read_toml(study)
-        _check_keys(extra, ("profiles",), "", str(study), what="table")
-        mine = _table(extra.get("profiles", {}), "profiles", str(study))
+    for study, study_text in studies:
+        extra = _parse_toml(study, study_text)
+        _check_keys(extra, ("profiles",), "", study, what="table")
+        mine = _table(extra.get("profiles", {}), "profiles", study)
         profiles = raw.setdefault("profiles", {})
         if not isinstance(profiles, dict):
             break  # parse names the bad [profiles] of the config itself
         for name, table in mine.items():
             if name in profiles:
                 other = origin.get(name, source)
-                raise GridError(str(study), f"profiles.{name}", f"is also defined in {other}")
+                raise GridError(study, f"profiles.{name}", f"is also defined in {other}")
             profiles[name] = table
-            origin[name] = str(study)
+            origin[name] = study
     try:
         return parse(raw, source)
     except GridError as err:

@@ -210,7 +210,7 @@ def _report_all(
     )
 
     frames = {g: d.frame for g, d in data.items()}
-    aggregate_md = _aggregate(frames, data, out, prov_kw, res)
+    aggregate_md = _aggregate(frames, data, out, prov_kw, res, settings)
     res.summary = summary_mod.summarize(frames, band)
     claims = [c for c in claims_mod.CLAIMS if chosen is None or c.grid in chosen]
     res.claims = claims_mod.evaluate(frames, settings, claims, missing=missing)
@@ -479,17 +479,19 @@ def _beside_section(
     return "\n".join(L).rstrip()
 
 
-def _aggregate(frames, data, out, prov_kw, res) -> str:
-    """The aggregate over tasks (`realctl.report.aggregate`, as `report aggregate` draws it):
-    written under ``out``; its REPORT.md section, or "" with a note when there is none."""
+def _aggregate(frames, data, out, prov_kw, res, settings: claims_mod.Settings) -> str:
+    """The aggregate over tasks (`realctl.report.aggregate`, as `report aggregate` draws it,
+    with the claims' bootstrap resamples and RNG seed): written under ``out``; its REPORT.md
+    section, or "" with a note when there is none."""
     from realctl.report import aggregate as agg
 
-    result = agg.aggregate(frames)
+    boot = agg.Settings(resamples=settings.resamples, rng_seed=settings.rng_seed)
+    result = agg.aggregate(frames, boot)
     if result.figure is None:
         res.notes.append("aggregate: skipped (" + ("; ".join(result.notes) or "no runs") + ")")
         return ""
     res.written += agg.save(result, data, out, **prov_kw)
-    return agg.markdown_section(result)
+    return agg.markdown_section(result, boot)
 
 
 def _robustness_reports(

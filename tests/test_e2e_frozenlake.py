@@ -228,7 +228,7 @@ def test_robustness_on_finished_runs_resumes_adds_sweeps_exports_and_reports(smo
     assert (df.metric == metric_name(key, "worst")).sum() == 10
     allout = smoke_store / "all_robust"
     res = cli.invoke(app, ["report", "all", "--profile", "smoke", "--tracking-uri", uri,
-                           "--out", str(allout)])  # fmt: skip
+                           "--out", str(allout), "--resamples", "1000"])  # fmt: skip
     assert res.exit_code == 0, res.output
     text = (allout / "REPORT.md").read_text()
     assert "## Robustness" in text and "![robust_frozenlake](robust_frozenlake.png)" in text
@@ -351,6 +351,7 @@ def test_report_kind_tests_a_kind_against_its_base_profile(smoke_store):
 
     # report all --kind: the same tests in REPORT.md's section, from the same function
     args = ["report", "all", "--profile", "smoke", "--grids", "frozenlake", "--tracking-uri", uri]
+    args += ["--resamples", "1000"]  # the effects do not depend on it; the intervals' time does
     res = cli.invoke(app, [*args, "--kind", "smoke_critic_min", "--out", str(smoke_store / "ak")])
     assert res.exit_code == 0, res.output
     text = (smoke_store / "ak" / "REPORT.md").read_text()
@@ -391,11 +392,13 @@ def test_report_all_on_chosen_seeds_with_a_confirmation_on_others(smoke_store):
 
     uri = f"sqlite:///{smoke_store / 'mlflow.db'}"
     out = smoke_store / "confirm"
-    args = ["report", "all", "--profile", "smoke", "--tracking-uri", uri, "--out", str(out)]
+    args = ["report", "all", "--profile", "smoke", "--resamples", "1000", "--tracking-uri", uri]
+    args += ["--out", str(out)]
     res = cli.invoke(app, [*args, "--seeds", "0", "--confirm", "1"])
     assert res.exit_code == 0, res.output
     text = (out / "REPORT.md").read_text()
     assert "of seeds 0 (1) only" in text.split("## Claims")[0]
+    assert "B=1000 resamples" in text and "B=1000, numpy seed 0" in text  # claims', aggregate's
     assert "## Confirmation on fresh seeds 1" in text
     assert set(pd.read_csv(out / "summary.csv")["n_seeds"]) == {1}
     assert set(pd.read_csv(out / "fig2.csv")["n_seeds"]) == {1}

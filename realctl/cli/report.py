@@ -576,11 +576,14 @@ def all_(
             show_default=False,
         ),
     ] = None,
+    resamples: ResamplesOpt = None,
+    rng_seed: RngSeedOpt = None,
 ) -> None:
     """Every figure (PNG + PDF + CSV) for the grids in the store, summary, claims, REPORT.md."""
     from realctl.grid import GridError, parse_seeds
     from realctl.report_all import report_all
 
+    settings = _settings(resamples, rng_seed, None, None)
     try:
         names = report_grid_names(grids, config)
         seeds_t = parse_seeds(seeds, "--seeds") if seeds is not None else None
@@ -601,6 +604,7 @@ def all_(
             kinds=tuple(kind or ()),
             seeds=seeds_t,
             confirm=fresh,
+            settings=settings,
         )
     except GridError as err:
         raise fail(str(err)) from None

@@ -50,6 +50,23 @@ def test_a_config_elsewhere_merges_only_its_own_studies(tmp_path):
     assert exps.cells("frozenlake", "mine") and "paper_v1" not in exps.profiles
 
 
+def test_a_config_parses_once_per_text_and_again_when_a_file_changes(tmp_path):
+    cfg = tmp_path / "experiments.toml"
+    text = (ROOT / "experiments.toml").read_text()
+    cfg.write_text(text)
+    first = load(cfg)
+    assert load(cfg) is first  # the same files' text: the same parse
+    cfg.write_text(text.replace('seeds = "0-9"', 'seeds = "0-2"', 1))
+    edited = load(cfg)
+    assert edited is not first and len(edited.grid("frozenlake").seeds) == 3
+    (tmp_path / "studies").mkdir()
+    (tmp_path / "studies" / "mine.toml").write_text('[profiles.mine]\nextends = "quick"\n')
+    assert "mine" in load(cfg).profiles and "mine" not in edited.profiles
+    (tmp_path / "studies" / "mine.toml").write_text("[profiles.mine\n")
+    with pytest.raises(GridError, match="TOML syntax"):
+        load(cfg)
+
+
 @pytest.mark.parametrize(
     ("study", "config", "where", "words"),
     [

@@ -189,7 +189,9 @@ def test_mixed_code_versions_warn_and_missing_grids_are_skipped(store, tmp_path)
     uri = _store(tmp_path, store.empty_db, runs)
     out = tmp_path / "o"
     res = runner.invoke(
-        app, ["report", "all", "--tracking-uri", uri, "--out", str(out), "--band", "ci95"]
+        app,
+        ["report", "all", "--tracking-uri", uri, "--out", str(out), "--band", "ci95"]
+        + ["--resamples", "1000"],
     )
     assert res.exit_code == 0, res.output
     assert "runs come from 2 code versions: v1 (9 runs), v2 (1 runs)" in res.output
@@ -368,7 +370,8 @@ def test_beside_states_another_profiles_claims_and_compares_it(store, tmp_path, 
         for run in c.search_runs([exp.experiment_id]):
             c.set_tag(run.info.run_id, schema.TAG_BUNDLE, exp.name.split("/")[-1] + ".tar.gz")
     out = tmp_path / "figs"
-    args = ["report", "all", "--tracking-uri", uri, "--profile", "paper", "--out", str(out)]
+    args = ["report", "all", "--tracking-uri", uri, "-p", "paper", "--resamples", "1000"]
+    args += ["--out", str(out)]
     res = runner.invoke(app, [*args, "--beside", "authors"])
     assert res.exit_code == 0, res.output
     text = (out / "REPORT.md").read_text()
@@ -387,7 +390,9 @@ def test_beside_states_another_profiles_claims_and_compares_it(store, tmp_path, 
     mine_claims = pd.read_csv(out / "claims_authors.csv")
     assert set(mine_claims["grid"]) == {"cartpole"}
     res = runner.invoke(
-        app, ["report", "claims", "--tracking-uri", uri, "-p", "authors", "-o", str(tmp_path)]
+        app,
+        ["report", "claims", "--tracking-uri", uri, "-p", "authors", "-o", str(tmp_path)]
+        + ["--resamples", "1000"],  # as report all above
     )
     assert res.exit_code == 0, res.output
     cmd = pd.read_csv(tmp_path / "claims.csv")

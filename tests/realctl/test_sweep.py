@@ -175,6 +175,8 @@ def test_sweep_grid_runs_resumes_and_reports(tmp_path, monkeypatch):
             "paper",
             "--out",
             "all",
+            "--resamples",
+            "1000",
         ],
     )
     assert res.exit_code == 0, res.output

@@ -125,7 +125,8 @@ def test_kill9_of_one_worker(tmp_path):
     assert proc.returncode == 1, err
     st = statuses(tmp_path)
     assert st.pop(victim.info.run_name) == ["FAILED"]
-    assert all(v == ["FINISHED"] for v in st.values()) and len(st) == 5, (st, err)
+    why = {r.info.run_name: r.data.tags.get(schema.TAG_FAILURE) for r in runs(tmp_path)}
+    assert all(v == ["FINISHED"] for v in st.values()) and len(st) == 5, (st, why, err)
     (failed,) = [r for r in runs(tmp_path) if r.info.status == "FAILED"]
     assert "SIGKILL" in failed.data.tags[schema.TAG_FAILURE]
     res = run_probe(tmp_path)
