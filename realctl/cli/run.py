@@ -62,6 +62,13 @@ def run(
             "once (default on Linux); spawn: a fresh interpreter per cell."
         ),
     ] = None,
+    order: Annotated[
+        str,
+        typer.Option(
+            help="variant: every REAL cell, then the baselines; seed: seed by seed, so a grid "
+            "stopped early holds whole seeds (REAL and baseline paired)."
+        ),
+    ] = "variant",
 ) -> None:
     """Run a grid (env x eps x seed, plus baselines); finished cells are skipped."""
     from realctl.api import cuda_problem, emulated_bf16_warning, grid_status, run_grid
@@ -100,6 +107,10 @@ def run(
         )
         if not cells:
             raise GridError("", "", "the selection has no cells")
+        if order not in ("variant", "seed"):
+            raise GridError("", "--order", f"must be variant or seed, got {order!r}")
+        if order == "seed":  # stable: within a seed, the grid's own order
+            cells = sorted(cells, key=lambda cell: cell.seed)
         for name, value, lo in (("--jobs", jobs, 0), ("--retries", retries, 0)):
             if value < lo:
                 raise GridError("", name, f"must be >= {lo}, got {value}")

@@ -86,6 +86,22 @@ def test_timeout(tmp_path):
     assert run.info.status == "FAILED" and "timeout after 4s" in run.data.tags[schema.TAG_FAILURE]
 
 
+def test_order_seed_runs_whole_seeds_in_turn(tmp_path):
+    """--order seed: each seed's REAL and baseline cells before the next seed's, so a grid
+    stopped early holds paired seeds; the default runs every REAL cell before the baselines."""
+    write_probe(tmp_path)
+    res = run_probe(tmp_path, "--jobs", "1", "--order", "seed")
+    assert res.exit_code == 0, res.output
+    started = sorted(runs(tmp_path), key=lambda r: r.info.start_time)
+    assert [r.data.params["seed"] for r in started] == ["0"] * 3 + ["1"] * 3
+    assert {r.data.tags[schema.TAG_VARIANT] for r in started[:3]} == {"real", "mean"}
+    dry = run_probe(tmp_path, "--dry-run", "--force")
+    names = [line.split()[2] for line in dry.output.splitlines() if line.startswith("run ")]
+    assert names[:4] == [f"probe-real-eps{e}-s{s}" for e in ("0", "0.5") for s in (0, 1)]
+    res = run_probe(tmp_path, "--order", "nope")
+    assert res.exit_code != 0 and "--order: must be variant or seed" in res.output
+
+
 def test_dry_run_creates_nothing(tmp_path):
     write_probe(tmp_path)
     res = run_probe(tmp_path, "--dry-run")
