@@ -442,6 +442,7 @@ def convergence(
         bool,
         typer.Option("--curves-settle", help="The verdict also needs every curve settled."),
     ] = False,
+    seeds: SeedsOpt = None,
     out: OutOpt = None,
     tracking_uri: TrackingOpt = None,
     config: ConfigOpt = None,
@@ -455,9 +456,14 @@ def convergence(
     --curves-settle, part of the verdict). Writes <out>/convergence-<grid>.csv and
     convergence-<grid>-curves.csv.
     """
-    from realctl.grid import GridError, load
+    from realctl.grid import GridError, load, parse_seeds
     from realctl.report import convergence as conv
+    from realctl.report.collect import only_seeds
 
+    try:
+        seeds_t = parse_seeds(seeds, "--seeds") if seeds is not None else None
+    except GridError as err:
+        raise fail(str(err)) from None
     try:
         rule = conv.Rule(
             window=window,
@@ -474,21 +480,22 @@ def convergence(
     expected = None
     try:
         exps = load(config)
-        expected = len(exps.cells(grid, profile or DEFAULT_PROFILE))
+        expected = len(exps.cells(grid, profile or DEFAULT_PROFILE, seeds=seeds_t))
     except GridError:
         pass  # a profile no longer in the toml can still be scored from the store
     uri = None
     try:
         uri, profile = resolve_store_and_profile(tracking_uri, grid, profile)
-        res = conv.write_convergence(
-            uri,
-            grid,
-            profile,
-            out or Path("figures") / profile,
-            rule,
-            reference=reference,
-            expected_runs=expected,
-        )
+        with only_seeds(seeds_t):
+            res = conv.write_convergence(
+                uri,
+                grid,
+                profile,
+                out or Path("figures") / profile,
+                rule,
+                reference=reference,
+                expected_runs=expected,
+            )
     except read_errors() as exc:
         raise fail(error_line(exc, uri, (grid,), profile)) from None
     typer.echo(conv.markdown_table(res.table))

@@ -168,6 +168,14 @@ def test_the_command_scores_every_run_of_the_grid_and_writes_the_table(store, tm
     assert (tmp_path / "convergence-pendulum.csv").exists()
     assert "rejected: curve(s) not settled: " in res.output and "Model-based baseline" in res.output
     assert "within 100 of the best): 3 of 5" in res.output
+    # --seeds: only seed 0's runs (a confirmation's fresh seeds are scored alone the same way)
+    res = cli.invoke(app, [*args, "--seeds", "0"])
+    assert res.exit_code == 0, res.output
+    table = pd.read_csv(tmp_path / "convergence-pendulum.csv")
+    assert len(table) == 5 and set(table.seed) == {0}
+    curves = pd.read_csv(tmp_path / "convergence-pendulum-curves.csv").set_index("label")
+    assert curves.loc["REAL ε=0", "n_seeds"] == 1
+    assert curves.loc["REAL ε=0", "last_window"] == pytest.approx(170.0)  # 20 * step + 10
 
 
 def test_the_command_fails_in_one_line_on_a_missing_profile_or_a_bad_threshold(store, tmp_path):
