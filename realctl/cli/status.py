@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import shlex
+from typing import Annotated
 
 import typer
 
@@ -15,7 +16,7 @@ from realctl.cli.common import (
     fail,
     resolve_tracking_uri,
 )
-from realctl.grid import GridError, load
+from realctl.grid import GridError, load, parse_seeds
 from realctl.report.registry import DEFAULT_GRID
 from realctl.schema import TAG_DIVERGED, TAG_FAILURE, TAG_ITERATION, format_eps
 
@@ -38,6 +39,12 @@ def status(
     config: ConfigOpt = None,
     profile: ProfileOpt = None,
     tracking_uri: TrackingOpt = None,
+    seeds: Annotated[
+        str | None,
+        typer.Option(
+            help="Seeds replacing the grid's: 0-2 or 0,3,5 (as for run).", show_default=False
+        ),
+    ] = None,
 ) -> None:
     """Show each cell of a grid: finished, diverged, failed, killed, running or missing.
 
@@ -52,7 +59,8 @@ def status(
     profile = profile or DEFAULT_PROFILE
     try:
         exps = load(config)
-        exps.grid(grid, profile)
+        seeds_t = parse_seeds(seeds, "--seeds") if seeds is not None else None
+        cells = exps.cells(grid, profile, seeds=seeds_t)
     except GridError as err:
         raise fail(str(err)) from None
     uri = resolve_tracking_uri(tracking_uri)
@@ -63,7 +71,7 @@ def status(
         # A store that does not exist is an error, as for every reader: a typo in a store path
         # must not read as a grid whose cells are all missing.
         check_store(uri)
-        st = grid_status(exps, grid, profile, uri)
+        st = grid_status(exps, grid, profile, uri, cells)
     except (ReportError, StoreError) as err:
         raise fail(str(err)) from None
     console = Console()
@@ -112,6 +120,8 @@ def status(
         cmd = ["realctl", "run", "--grid", grid, "--profile", profile]
         if config is not None:
             cmd += ["--config", str(config)]
+        if seeds is not None:
+            cmd += ["--seeds", seeds]
         if tracking_uri:
             cmd += ["--tracking-uri", tracking_uri]
         # One line to copy: the terminal may wrap it, rich must not break it.

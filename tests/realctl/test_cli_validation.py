@@ -202,6 +202,10 @@ def test_status_of_an_existing_store_without_the_grid_exits_3(tmp_path, monkeypa
     res = cli.invoke(app, ["status", "--grid", "probe", "--config", str(cfg)])
     assert res.exit_code == 3, res.output  # incomplete grid: every cell missing
     assert "6 missing of 6" in res.output
+    # --seeds: the cells of seeds outside the grid's list (a confirmation's), and the command
+    res = cli.invoke(app, ["status", "--grid", "probe", "--config", str(cfg), "--seeds", "5"])
+    assert res.exit_code == 3 and "3 missing of 3" in res.output, res.output
+    assert "--seeds 5" in res.output and "probe-mean-s5" in res.output
 
 
 def test_version_and_help_texts():
