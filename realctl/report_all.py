@@ -223,12 +223,12 @@ def _report_all(
     ]
 
     kinds_md = _kinds_section(tracking_uri, plan, out, config, settings, report_version, res)
-    confirm_md = (
+    confirm_md, confirm_bundles = (
         _confirm_section(
             tracking_uri, [profile, *beside], seeds, confirm, out, settings, report_version, res
         )
         if confirm and seeds is not None
-        else ""
+        else ("", [])
     )
 
     description = _description(config, profile)
@@ -255,6 +255,7 @@ def _report_all(
         for kind, against, grid in plan
         for p in (kind, against)
     ]
+    parts += confirm_bundles  # the fresh seeds' runs: read outside this report's seeds
     bundles = pd.concat(parts) if parts else pd.Series()
     text = markdown.render(
         sources=markdown.sources_line(bundles),
@@ -291,9 +292,10 @@ def _confirm_section(
     settings: claims_mod.Settings,
     version: str,
     res: AllOutcome,
-) -> str:
+) -> tuple[str, list[pd.Series]]:
     """REPORT.md's section on the claims at fresh seeds (`realctl.report.confirmation`), for
-    every profile whose grids have runs there; its tables ``confirm_<profile>.csv``."""
+    every profile whose grids have runs there, and the bundles of the runs it rests on; its
+    tables ``confirm_<profile>.csv``."""
     from realctl.report import confirmation as conf
 
     found = [
@@ -304,8 +306,8 @@ def _confirm_section(
         res.written += got.paths
     rows = [r for got in found for r in got.rows]
     if not rows:
-        return ""
-    return conf.markdown_section(rows, original, fresh)
+        return "", []
+    return conf.markdown_section(rows, original, fresh), [got.bundles for got in found]
 
 
 def kinds_plan(

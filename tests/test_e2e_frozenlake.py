@@ -385,12 +385,22 @@ def test_robustness_on_seeds_outside_the_grid(tmp_path):
     assert res.exit_code != 0 and "--seeds" in res.output
 
 
-def test_report_all_on_chosen_seeds_with_a_confirmation_on_others(smoke_store):
+def test_report_all_on_chosen_seeds_with_a_confirmation_on_others(smoke_store, tmp_path):
     """`report all --seeds 0 --confirm 1`: every table at seed 0 only; the claims again at seed
-    1 and at both in REPORT.md's confirmation section and confirm_smoke.csv."""
+    1 and at both in REPORT.md's confirmation section and confirm_smoke.csv; its sources line
+    names the fresh seeds' bundles too."""
+    import shutil
+
     import pandas as pd
 
-    uri = f"sqlite:///{smoke_store / 'mlflow.db'}"
+    # A copy of the store (the artifacts stay where they are), its runs tagged as if imported
+    # from one bundle per seed.
+    shutil.copyfile(smoke_store / "mlflow.db", tmp_path / "mlflow.db")
+    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    c = store.client(uri)
+    for exp in c.search_experiments():
+        for run in c.search_runs([exp.experiment_id]):
+            c.set_tag(run.info.run_id, schema.TAG_BUNDLE, f"s{run.data.params['seed']}.tar.gz")
     out = smoke_store / "confirm"
     args = ["report", "all", "--profile", "smoke", "--resamples", "1000", "--tracking-uri", uri]
     args += ["--out", str(out)]
@@ -400,6 +410,7 @@ def test_report_all_on_chosen_seeds_with_a_confirmation_on_others(smoke_store):
     assert "of seeds 0 (1) only" in text.split("## Claims")[0]
     assert "B=1000 resamples" in text and "B=1000, numpy seed 0" in text  # claims', aggregate's
     assert "## Confirmation on fresh seeds 1" in text
+    assert "from the runs of 2 bundle(s) (`s0.tar.gz`, `s1.tar.gz`)" in text
     assert set(pd.read_csv(out / "summary.csv")["n_seeds"]) == {1}
     assert set(pd.read_csv(out / "fig2.csv")["n_seeds"]) == {1}
     got = pd.read_csv(out / "confirm_smoke.csv", dtype={"seeds": str, "n_seeds": str})

@@ -170,6 +170,8 @@ class ConfirmOutcome:
     frame: pd.DataFrame
     markdown: str
     paths: list[Path] = field(default_factory=list)
+    # The "bundle" of each run the rows rest on (both seed sets): REPORT.md's sources line.
+    bundles: pd.Series = field(default_factory=lambda: pd.Series(dtype=str))
 
 
 def run_confirm(
@@ -194,6 +196,9 @@ def run_confirm(
     rows = confirm(frames, original, fresh, settings, profile=profile)
     frame = to_frame(rows, original, fresh)
     res = ConfirmOutcome(rows, frame, markdown_table(rows, original, fresh) if rows else "")
+    used = [d.records["bundle"] for g, d in data.items() if g in {r.claim.grid for r in rows}]
+    if used:
+        res.bundles = pd.concat(used)
     if rows:
         out.mkdir(parents=True, exist_ok=True)
         name = f"confirm_{profile}"
