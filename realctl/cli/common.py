@@ -54,6 +54,11 @@ JobsOpt = Annotated[
         show_default=False,
     ),
 ]
+# run, status and robustness: which cells (a report's --seeds filters runs instead).
+GridSeedsOpt = Annotated[
+    str | None,
+    typer.Option("--seeds", help="Seeds replacing the grid's: 0-2 or 0,3,5.", show_default=False),
+]
 
 PrecisionOpt = Annotated[
     str | None,

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
 
 import typer
 
@@ -12,6 +11,7 @@ from realctl.cli.common import (
     BandOpt,
     ConfigOpt,
     GridOpt,
+    GridSeedsOpt,
     JobsOpt,
     OutOpt,
     ProfileOpt,
@@ -33,12 +33,7 @@ def robustness(
     out: OutOpt = None,
     band: BandOpt = Band.std,
     jobs: JobsOpt = 0,
-    seeds: Annotated[
-        str | None,
-        typer.Option(
-            help="Seeds replacing the grid's: 0-2 or 0,3,5 (evaluated and reported; as for run)."
-        ),
-    ] = None,
+    seeds: GridSeedsOpt = None,
 ) -> None:
     """Evaluate every FINISHED cell's final policy over the grid's sweep of physical parameters
     (the table robustness.<grid> of experiments.toml), store the results on each cell's run, and

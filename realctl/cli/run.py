@@ -10,6 +10,7 @@ import typer
 from realctl.cli.common import (
     DEFAULT_PROFILE,
     ConfigOpt,
+    GridSeedsOpt,
     JobsOpt,
     PrecisionOpt,
     ProfileOpt,
@@ -30,9 +31,7 @@ def run(
     eps: Annotated[
         str | None, typer.Option(help="Comma list replacing the grid's eps, e.g. 0,0.3.")
     ] = None,
-    seeds: Annotated[
-        str | None, typer.Option(help="Seeds replacing the grid's: 0-2 or 0,3,5.")
-    ] = None,
+    seeds: GridSeedsOpt = None,
     variants: Annotated[str | None, typer.Option(help="Only these variants: real, mean.")] = None,
     jobs: JobsOpt = 0,
     tracking_uri: TrackingOpt = None,

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import shlex
-from typing import Annotated
 
 import typer
 
@@ -11,6 +10,7 @@ from realctl.cli.common import (
     DEFAULT_PROFILE,
     ConfigOpt,
     GridOpt,
+    GridSeedsOpt,
     ProfileOpt,
     TrackingOpt,
     fail,
@@ -39,12 +39,7 @@ def status(
     config: ConfigOpt = None,
     profile: ProfileOpt = None,
     tracking_uri: TrackingOpt = None,
-    seeds: Annotated[
-        str | None,
-        typer.Option(
-            help="Seeds replacing the grid's: 0-2 or 0,3,5 (as for run).", show_default=False
-        ),
-    ] = None,
+    seeds: GridSeedsOpt = None,
 ) -> None:
     """Show each cell of a grid: finished, diverged, failed, killed, running or missing.
 
